@@ -1,0 +1,64 @@
+"""The `artifact` command line: one subcommand per module in safenav_artifact.commands.
+
+Exit codes: 0 success, 1 a run that failed (a check that did not pass, a step
+that raised), 2 bad input (unknown room, malformed file, wrong sizes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+
+# Each entry: subcommand name -> module under safenav_artifact.commands that
+# defines `add_parser(subparsers)` and `run(args) -> int`.
+COMMANDS = {
+    "envs": "envs",
+    "train": "train",
+    "export-onnx": "export_onnx",
+    "evaluate": "evaluate",
+    "verify": "verify",
+    "bench": "bench",
+    "reproduce-all": "reproduce_all",
+}
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """Raised for input the user must fix; the CLI prints it and exits with 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="artifact",
+        description="Reproducibility artifact for 'Curriculum Learning for Safe Mapless Navigation' (SAC '22).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module in COMMANDS.items():
+        try:
+            mod = importlib.import_module(f"safenav_artifact.commands.{module}")
+        except ModuleNotFoundError as e:
+            if e.name != f"safenav_artifact.commands.{module}":
+                raise
+            continue  # a command not written yet
+        mod.add_parser(sub, name)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    warnings.filterwarnings("ignore", module="sapien._vulkan_tricks")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BadInput as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

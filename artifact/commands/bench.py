@@ -1,0 +1,43 @@
+"""`artifact bench {env,train,evaluate,verify}`: the speed goals of the issues, measured here.
+
+Each benchmark lives in safenav_artifact.benchmarks.<name> with `add_arguments(parser)`
+and `run(args) -> dict`; this command prints the dict (as JSON with --json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+BENCHMARKS = ("env", "train", "evaluate", "verify")
+
+
+def add_parser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="measure speed against the issues' goals", description=__doc__)
+    bsub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
+    for b in BENCHMARKS:
+        try:
+            mod = importlib.import_module(f"safenav_artifact.benchmarks.{b}")
+        except ModuleNotFoundError as e:
+            if e.name != f"safenav_artifact.benchmarks.{b}":
+                raise
+            continue
+        bp = bsub.add_parser(b, help=(mod.__doc__ or "").strip().splitlines()[0], description=mod.__doc__)
+        bp.add_argument("--json", action="store_true", help="print one JSON object")
+        mod.add_arguments(bp)
+        bp.set_defaults(func=_runner(mod))
+
+
+def _runner(mod):
+    def run(args: argparse.Namespace) -> int:
+        result = mod.run(args)
+        if args.json:
+            print(json.dumps(result, sort_keys=True))
+        else:
+            width = max(len(k) for k in result)
+            for k, v in result.items():
+                print(f"{k:<{width}}  {v}")
+        return 0
+
+    return run

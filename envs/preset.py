@@ -1,0 +1,221 @@
+"""Presets: what the robot senses, what its actions do, how it is rewarded.
+
+A preset is the single place where beam angles, observation order, the action
+table and the reward live. The environment, the network sizes and the property
+compiler of the verification module all read it; nothing re-derives them.
+
+Angle convention (everywhere in this project): robot frame, 0 = straight ahead,
+positive = counter-clockwise seen from above, i.e. towards the robot's LEFT.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class Action:
+    """One discrete action: a body-frame displacement applied over one control period."""
+
+    name: str
+    """Human-readable name, e.g. "forward", "strafe_left"."""
+    forward: float = 0.0
+    """Speed along the robot's heading in m/s (negative = backward)."""
+    left: float = 0.0
+    """Speed towards the robot's left in m/s (negative = strafe right)."""
+    turn: float = 0.0
+    """Yaw rate in rad/s (positive = turn left, counter-clockwise)."""
+
+    @property
+    def group(self) -> str:
+        """What the action does, as the safety properties name it."""
+        if self.turn > 0 or self.left > 0:
+            return "left"
+        if self.turn < 0 or self.left < 0:
+            return "right"
+        return "straight" if self.forward > 0 else "back"
+
+
+@dataclass(frozen=True)
+class SensorLayout:
+    """How range readings and the goal become the observation vector."""
+
+    beam_angles_deg: tuple[float, ...]
+    """Beam directions in the robot frame (0 = ahead, + = left), in observation order."""
+    max_range: float
+    """Beam length in metres; a beam that hits nothing reads max_range."""
+    values_per_beam: int
+    """1: normalised range only; 3: the build's (wall-hit flag, no-hit flag, range)."""
+    goal_angle_encoding: str
+    """"unit": (angle/180 + 1)/2 in [0, 1], 0.5 = ahead; "signed": angle/180 in [-1, 1]."""
+    goal_distance_scale: float
+    """Goal distance is divided by this (metres) and clipped to 1."""
+    goal_first: str = "angle"
+    """Which goal value comes first after the beams: "angle" or "distance"."""
+
+    @property
+    def n_beams(self) -> int:
+        return len(self.beam_angles_deg)
+
+    @property
+    def obs_size(self) -> int:
+        return self.n_beams * self.values_per_beam + 2
+
+    def range_index(self, beam: int) -> int:
+        """Observation index of the normalised range of `beam` (the "near" value)."""
+        return beam * self.values_per_beam + self.values_per_beam - 1
+
+    @property
+    def goal_angle_index(self) -> int:
+        base = self.n_beams * self.values_per_beam
+        return base if self.goal_first == "angle" else base + 1
+
+    @property
+    def goal_distance_index(self) -> int:
+        base = self.n_beams * self.values_per_beam
+        return base + 1 if self.goal_first == "angle" else base
+
+    def obs_bounds(self) -> tuple[list[float], list[float]]:
+        """Lower and upper bound of every observation entry."""
+        lo = [0.0] * self.obs_size
+        hi = [1.0] * self.obs_size
+        if self.goal_angle_encoding == "signed":
+            lo[self.goal_angle_index] = -1.0
+        return lo, hi
+
+
+@dataclass(frozen=True)
+class Reward:
+    """The paper's reward: crash, reach, or psi times the progress towards the goal."""
+
+    crash: float
+    """Reward on a collision (ends the episode)."""
+    reach: float
+    """Reward on reaching the goal tile (ends the episode)."""
+    progress_scale: float
+    """psi: reward per metre of decrease of the straight-line goal distance."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything about the agent that is not the room."""
+
+    name: str
+    """Preset id, e.g. "paper" or "released"."""
+    sensor: SensorLayout
+    """Observation layout."""
+    actions: tuple[Action, ...]
+    """The discrete action table, in network-output order."""
+    reward: Reward
+    """Reward function constants."""
+    control_period: float
+    """Seconds of simulated time per environment step."""
+    physics_substeps: int
+    """PhysX steps per environment step (timestep = control_period / substeps)."""
+    max_steps: int
+    """Episode step limit; reaching it truncates the episode."""
+    spheres_end_episode: bool
+    """Whether touching a sphere counts as a collision (paper: yes; build: no)."""
+    hidden_layers: tuple[int, ...]
+    """Hidden layer widths of the policy network used with this preset."""
+    notes: str = field(default="", compare=False)
+    """Where the values come from."""
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.actions)
+
+    def action_index(self, name: str) -> int:
+        for i, a in enumerate(self.actions):
+            if a.name == name:
+                return i
+        raise KeyError(f"preset {self.name!r} has no action {name!r}")
+
+
+def _paper_beams() -> tuple[float, ...]:
+    # 51 beams evenly over 360 deg, beam 0 straight ahead, counter-clockwise.
+    # Beam i points at i * 360/51 deg, so beams 9..18 span 63.5..127.1 deg:
+    # the robot's left, which makes the paper's Theta0 indices x9..x18 "left".
+    return tuple(i * 360.0 / 51 for i in range(51))
+
+
+def _released_beams() -> tuple[float, ...]:
+    # The build's ML-Agents ordering: front, then right/left pairs 22.5 deg apart,
+    # the last two both straight back.
+    angles = [0.0]
+    for k in range(1, 9):
+        angles += [-22.5 * k, 22.5 * k]
+    angles[-2] = -180.0
+    angles[-1] = 180.0
+    return tuple(angles)
+
+
+_LINEAR = 2.0  # m/s; RB-Kairos tops out near 3 m/s, 2 m/s is a brisk indoor speed.
+_ANGULAR = math.radians(90.0)  # rad/s
+
+PAPER = Preset(
+    name="paper",
+    sensor=SensorLayout(
+        beam_angles_deg=_paper_beams(),
+        max_range=15.0,
+        values_per_beam=1,
+        goal_angle_encoding="unit",
+        goal_distance_scale=48.0 * math.sqrt(2.0),  # the room's free diagonal
+    ),
+    # Order chosen so the paper's Theta0 "[y3,y4] < [y0,y1,y2]" reads: when an
+    # obstacle is on the left, strafe-left and turn-left lose to forward,
+    # strafe-right and turn-right. Backward is output 5, free in every property.
+    actions=(
+        Action("forward", forward=_LINEAR),
+        Action("strafe_right", left=-_LINEAR),
+        Action("turn_right", turn=-_ANGULAR),
+        Action("strafe_left", left=_LINEAR),
+        Action("turn_left", turn=_ANGULAR),
+        Action("backward", forward=-_LINEAR),
+    ),
+    reward=Reward(crash=-100.0, reach=300.0, progress_scale=10.0),
+    control_period=0.1,
+    physics_substeps=2,
+    max_steps=1000,
+    spheres_end_episode=True,
+    hidden_layers=(64, 64, 64),
+    notes="Paper text: 51 beams/360 deg, 53 inputs in [0,1], 3x64 tanh, -100/+300/10.",
+)
+
+RELEASED = Preset(
+    name="released",
+    sensor=SensorLayout(
+        beam_angles_deg=_released_beams(),
+        max_range=15.0,
+        values_per_beam=3,
+        goal_angle_encoding="signed",
+        goal_distance_scale=25.0,
+    ),
+    # The build teleports 0.4 m or 1.2 deg per 0.02 s step.
+    actions=(
+        Action("forward", forward=20.0),
+        Action("backward", forward=-20.0),
+        Action("strafe_right", left=-20.0),
+        Action("strafe_left", left=20.0),
+        Action("turn_right", turn=-math.radians(60.0)),
+        Action("turn_left", turn=math.radians(60.0)),
+    ),
+    reward=Reward(crash=-30.0, reach=100.0, progress_scale=10.0),
+    control_period=0.02,
+    physics_substeps=1,
+    max_steps=1500,
+    spheres_end_episode=False,
+    hidden_layers=(64, 64),
+    notes="Authors' Unity build and training scripts (see shared/reference).",
+)
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, RELEASED)}
+
+
+def get_preset(name: str) -> Preset:
+    """The preset called `name`; a clear error names the known ones."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None

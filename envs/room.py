@@ -1,0 +1,327 @@
+"""Rooms as data: `RoomSpec` is one room file (envs/rooms/*.toml), validated on load.
+
+Every consumer of a room's geometry (the SAPIEN scene, the fast lidar, the spawn
+rule, the shortest-path grid, the difficulty statistics) reads it from here.
+Frame: right-handed, z up, metres; yaw in degrees, counter-clockwise from above.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import shapely
+from shapely.geometry import Point, Polygon, box
+from shapely.ops import unary_union
+
+ROOMS_DIR = Path(__file__).parent / "rooms"
+
+# The robot's collider footprint (RB-Kairos in the build): width x length, metres.
+ROBOT_WIDTH = 0.7058
+ROBOT_LENGTH = 0.9294
+
+
+class RoomFileError(ValueError):
+    """A room file that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Box:
+    """An upright box obstacle."""
+
+    name: str
+    """Label, as in the build's scene."""
+    center: tuple[float, float]
+    """Centre of the footprint (x, y)."""
+    size: tuple[float, float]
+    """Extent along the box's own x and y axes (before yaw)."""
+    yaw_deg: float
+    """Rotation about z, counter-clockwise."""
+    height: float
+    """Extent along z, from the floor up."""
+
+    def footprint(self) -> Polygon:
+        return _rect(self.center, self.size, math.radians(self.yaw_deg))
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere obstacle (the test rooms have two)."""
+
+    name: str
+    """Label, as in the build's scene."""
+    center: tuple[float, float, float]
+    """Centre (x, y, z above the floor)."""
+    radius: float
+    """Collider radius."""
+
+    def footprint(self) -> Polygon:
+        return Point(self.center[:2]).buffer(self.radius, quad_segs=64)
+
+
+@dataclass(frozen=True)
+class RoomSpec:
+    """One room: border walls, obstacles, the goal tile and the spawn grid."""
+
+    name: str
+    """Room id, e.g. "finalEnv"."""
+    role: str
+    """"train" or "test"."""
+    interior: tuple[float, float]
+    """Free interior inside the border walls (x, y), centred at the origin."""
+    wall_thickness: float
+    """Thickness of the four border walls."""
+    wall_height: float
+    """Height of the border walls."""
+    spawn_grid: tuple[int, int]
+    """Robot and goal centres are drawn from the integers lo..hi on both axes."""
+    goal_size: tuple[float, float]
+    """Goal tile extent (x, y)."""
+    boxes: tuple[Box, ...]
+    """Box obstacles."""
+    spheres: tuple[Sphere, ...]
+    """Sphere obstacles."""
+    source: str = ""
+    """File the room was read from."""
+
+    # -- geometry -------------------------------------------------------------
+
+    @property
+    def walls(self) -> tuple[Box, ...]:
+        """The four border walls as boxes."""
+        hx, hy = self.interior[0] / 2, self.interior[1] / 2
+        t, h = self.wall_thickness, self.wall_height
+        outer_x, outer_y = 2 * (hx + t), 2 * (hy + t)
+        return (
+            Box("wall +x", (hx + t / 2, 0.0), (t, outer_y), 0.0, h),
+            Box("wall -x", (-hx - t / 2, 0.0), (t, outer_y), 0.0, h),
+            Box("wall +y", (0.0, hy + t / 2), (outer_x, t), 0.0, h),
+            Box("wall -y", (0.0, -hy - t / 2), (outer_x, t), 0.0, h),
+        )
+
+    def obstacle_footprints(self, include_spheres: bool = True) -> list[Polygon]:
+        """Footprints of the obstacles inside the room (walls excluded)."""
+        shapes = [b.footprint() for b in self.boxes]
+        if include_spheres:
+            shapes += [s.footprint() for s in self.spheres]
+        return shapes
+
+    @cached_property
+    def blocked(self):
+        """Union of everything the robot must not touch: walls and obstacles."""
+        return unary_union([w.footprint() for w in self.walls] + self.obstacle_footprints())
+
+    @cached_property
+    def _blocked_prepared(self):
+        geom = self.blocked
+        shapely.prepare(geom)
+        return geom
+
+    @property
+    def floor_area(self) -> float:
+        return self.interior[0] * self.interior[1]
+
+    # -- difficulty (the paper's two metrics) ---------------------------------
+
+    def obstacle_area(self) -> float:
+        """Floor area the obstacles cover, m2 (union, clipped to the free interior)."""
+        hx, hy = self.interior[0] / 2, self.interior[1] / 2
+        return unary_union(self.obstacle_footprints()).intersection(box(-hx, -hy, hx, hy)).area
+
+    def min_obstacle_gap(self) -> float:
+        """Smallest distance between two obstacles (0 where two touch)."""
+        shapes = self.obstacle_footprints()
+        gaps = [a.distance(b) for i, a in enumerate(shapes) for b in shapes[i + 1 :]]
+        return min(gaps) if gaps else math.inf
+
+    def min_cluster_gap(self) -> float:
+        """Smallest distance between two groups of touching obstacles."""
+        union = unary_union(self.obstacle_footprints())
+        parts = list(getattr(union, "geoms", [union]))
+        gaps = [a.distance(b) for i, a in enumerate(parts) for b in parts[i + 1 :]]
+        return min(gaps) if gaps else math.inf
+
+    # -- spawn rule -----------------------------------------------------------
+
+    def robot_fits(self, x: float, y: float, yaw: float) -> bool:
+        """True when the robot's real collider at (x, y, yaw) touches nothing."""
+        return not self._blocked_prepared.intersects(robot_footprint(x, y, yaw))
+
+    def goal_fits(self, x: float, y: float) -> bool:
+        """True when the goal tile at (x, y) touches no wall or obstacle."""
+        gx, gy = self.goal_size
+        return not self._blocked_prepared.intersects(box(x - gx / 2, y - gy / 2, x + gx / 2, y + gy / 2))
+
+    @cached_property
+    def spawn_cells(self) -> np.ndarray:
+        """Grid cells (k, 2) where the robot fits at every heading (a circle test)."""
+        lo, hi = self.spawn_grid
+        r = math.hypot(ROBOT_WIDTH, ROBOT_LENGTH) / 2
+        cells = [
+            (x, y)
+            for x in range(lo, hi + 1)
+            for y in range(lo, hi + 1)
+            if not self._blocked_prepared.intersects(Point(x, y).buffer(r, quad_segs=16))
+        ]
+        return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+
+    @cached_property
+    def candidate_cells(self) -> np.ndarray:
+        """Grid cells where the robot fits at some heading (tested exactly on draw)."""
+        lo, hi = self.spawn_grid
+        half_w = ROBOT_WIDTH / 2
+        cells = [
+            (x, y)
+            for x in range(lo, hi + 1)
+            for y in range(lo, hi + 1)
+            if not self._blocked_prepared.intersects(Point(x, y).buffer(half_w, quad_segs=16))
+        ]
+        return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+
+    @cached_property
+    def goal_cells(self) -> np.ndarray:
+        """Grid cells where the goal tile fits."""
+        lo, hi = self.spawn_grid
+        cells = [(x, y) for x in range(lo, hi + 1) for y in range(lo, hi + 1) if self.goal_fits(x, y)]
+        return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
+
+
+def robot_footprint(x: float, y: float, yaw: float) -> Polygon:
+    """The robot collider's footprint; its length lies along the heading `yaw` (rad)."""
+    return _rect((x, y), (ROBOT_LENGTH, ROBOT_WIDTH), yaw)
+
+
+def _rect(center, size, yaw: float) -> Polygon:
+    c, s = math.cos(yaw), math.sin(yaw)
+    hx, hy = size[0] / 2, size[1] / 2
+    pts = [(center[0] + c * px - s * py, center[1] + s * px + c * py) for px, py in
+           ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+    return Polygon(pts)
+
+
+# -- loading ------------------------------------------------------------------
+
+
+def _field(data: dict, key: str, where: str, path: Path):
+    if key not in data:
+        raise RoomFileError(f"{path}: missing field {where}{key}")
+    return data[key]
+
+
+def _numbers(value, n: int, field: str, path: Path, positive: bool = False) -> tuple[float, ...]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, list) or len(value) != n or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    ):
+        raise RoomFileError(f"{path}: field {field} must be {n} finite number(s), got {value!r}")
+    if positive and any(v <= 0 for v in value):
+        raise RoomFileError(f"{path}: field {field} must be positive, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+_KNOWN_KEYS = {"name", "role", "walls", "spawn", "goal", "box", "sphere"}
+
+
+def parse_room(data: dict, path: Path) -> RoomSpec:
+    """Validate a room file's parsed contents and build its `RoomSpec`."""
+    unknown = set(data) - _KNOWN_KEYS
+    if unknown:
+        raise RoomFileError(
+            f"{path}: unknown field or shape {sorted(unknown)}; known: box, sphere, walls, spawn, goal, name, role"
+        )
+    name = _field(data, "name", "", path)
+    role = data.get("role", "test")
+    if role not in ("train", "test"):
+        raise RoomFileError(f"{path}: field role must be 'train' or 'test', got {role!r}")
+    walls = _field(data, "walls", "", path)
+    interior = _numbers(_field(walls, "interior", "walls.", path), 2, "walls.interior", path, positive=True)
+    thickness = _numbers(_field(walls, "thickness", "walls.", path), 1, "walls.thickness", path, True)[0]
+    height = _numbers(_field(walls, "height", "walls.", path), 1, "walls.height", path, True)[0]
+    spawn = _field(data, "spawn", "", path)
+    grid = _field(spawn, "grid", "spawn.", path)
+    if not (isinstance(grid, list) and len(grid) == 2 and all(isinstance(g, int) for g in grid) and grid[0] <= grid[1]):
+        raise RoomFileError(f"{path}: field spawn.grid must be two integers [lo, hi] with lo <= hi, got {grid!r}")
+    goal = _field(data, "goal", "", path)
+    goal_size = _numbers(_field(goal, "size", "goal.", path), 2, "goal.size", path, positive=True)
+
+    boxes = []
+    for i, b in enumerate(data.get("box", [])):
+        where = f"box[{i}]."
+        boxes.append(Box(
+            name=str(b.get("name", f"box {i}")),
+            center=_numbers(_field(b, "center", where, path), 2, where + "center", path),
+            size=_numbers(_field(b, "size", where, path), 2, where + "size", path, positive=True),
+            yaw_deg=_numbers(b.get("yaw_deg", 0.0), 1, where + "yaw_deg", path)[0],
+            height=_numbers(_field(b, "height", where, path), 1, where + "height", path, positive=True)[0],
+        ))
+    spheres = []
+    for i, s in enumerate(data.get("sphere", [])):
+        where = f"sphere[{i}]."
+        spheres.append(Sphere(
+            name=str(s.get("name", f"sphere {i}")),
+            center=_numbers(_field(s, "center", where, path), 3, where + "center", path),
+            radius=_numbers(_field(s, "radius", where, path), 1, where + "radius", path, positive=True)[0],
+        ))
+
+    room = RoomSpec(
+        name=str(name), role=role, interior=interior, wall_thickness=thickness, wall_height=height,
+        spawn_grid=(grid[0], grid[1]), goal_size=goal_size, boxes=tuple(boxes), spheres=tuple(spheres),
+        source=str(path),
+    )
+    # An obstacle may touch or sink into a border wall (envTest1's does) but not
+    # stick out of the room.
+    ox, oy = interior[0] / 2 + thickness, interior[1] / 2 + thickness
+    room_area = box(-ox, -oy, ox, oy).buffer(1e-6)
+    for kind, items in (("box", room.boxes), ("sphere", room.spheres)):
+        for i, item in enumerate(items):
+            if not room_area.contains(item.footprint()):
+                raise RoomFileError(f"{path}: {kind}[{i}] ({item.name!r}) lies outside the room")
+    if len(room.candidate_cells) == 0 or len(room.goal_cells) == 0:
+        raise RoomFileError(f"{path}: field spawn.grid: no grid cell where the robot and the goal fit")
+    return room
+
+
+def load_room(path: str | Path) -> RoomSpec:
+    """Read and validate a room file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise RoomFileError(f"{path}: room file not found") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise RoomFileError(f"{path}: not valid TOML: {e}") from None
+    return parse_room(data, path)
+
+
+def room_names() -> list[str]:
+    """The rooms shipped with the project, in the paper's order."""
+    order = ["baseEnv", "intEnv", "finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5"]
+    found = sorted(p.stem for p in ROOMS_DIR.glob("*.toml"))
+    return [n for n in order if n in found] + [n for n in found if n not in order]
+
+
+def get_room(name_or_path: str | Path) -> RoomSpec:
+    """A shipped room by name (e.g. "finalEnv") or any room file by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml":
+        return load_room(p)
+    candidate = ROOMS_DIR / f"{name_or_path}.toml"
+    if not candidate.exists():
+        raise RoomFileError(f"unknown room {str(name_or_path)!r}; known rooms: {room_names()}")
+    return _cached_room(str(candidate))
+
+
+_CACHE: dict[str, RoomSpec] = {}
+
+
+def _cached_room(path: str) -> RoomSpec:
+    if path not in _CACHE:
+        _CACHE[path] = load_room(path)
+    return _CACHE[path]
