@@ -1,0 +1,165 @@
+"""The simulated lidar: a fast batched caster and the PhysX reference.
+
+`LidarCaster` reads the collision shapes (boxes, spheres) of every room slot
+out of the SAPIEN scene once, then casts all beams of all slots in one compiled
+loop: the hot path of the environment. PhysX has no batched raycast, and one
+Python call per ray costs about 2 us, so `physx_scan` (one `px.raycast` per
+beam) is kept as the reference that the fast caster is tested against.
+
+All beams are horizontal, at the lidar's mount height. A sphere is seen as the
+circle where that plane cuts it, exactly as a PhysX ray at that height sees it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import sapien
+import sapien.physx as px
+
+HIT_NONE, HIT_WALL, HIT_SPHERE = 0, 1, 2
+
+
+class LidarCaster:
+    """Casts horizontal beams against the boxes and spheres of N room slots at once."""
+
+    def __init__(self, boxes: list[np.ndarray], circles: list[np.ndarray], max_range: float):
+        """boxes[k]: (nb, 6) rows (cx, cy, cos yaw, sin yaw, half x, half y) of slot k, in the slot's
+        frame; circles[k]: (nc, 3) rows (cx, cy, radius at mount height)."""
+        self.n_slots = len(boxes)
+        self.max_range = float(max_range)
+        self._box_start = np.cumsum([0] + [len(b) for b in boxes]).astype(np.int64)
+        self._circle_start = np.cumsum([0] + [len(c) for c in circles]).astype(np.int64)
+        self._boxes = np.concatenate([np.asarray(b, np.float64).reshape(-1, 6) for b in boxes])
+        self._circles = np.concatenate([np.asarray(c, np.float64).reshape(-1, 3) for c in circles])
+
+    @classmethod
+    def from_scene(
+        cls, scene: sapien.Scene, slot_origins: np.ndarray, mount_height: float, max_range: float,
+        slot_of_entity,
+    ) -> LidarCaster:
+        """Read every static box and sphere collider of `scene`, assigned to slots by
+        `slot_of_entity(entity) -> int | None`, expressed in each slot's own frame."""
+        boxes: list[list] = [[] for _ in slot_origins]
+        circles: list[list] = [[] for _ in slot_origins]
+        for entity in scene.entities:
+            k = slot_of_entity(entity)
+            if k is None:
+                continue
+            body = entity.find_component_by_type(px.PhysxRigidStaticComponent)
+            if body is None:
+                continue
+            ox, oy = slot_origins[k][0], slot_origins[k][1]
+            for shape in body.collision_shapes:
+                pose = entity.pose * shape.local_pose
+                p = pose.p
+                if isinstance(shape, px.PhysxCollisionShapeBox):
+                    hx, hy, hz = shape.half_size
+                    if not (p[2] - hz <= mount_height <= p[2] + hz):
+                        continue  # the beam plane passes above or below it
+                    yaw = _yaw_of(pose)
+                    boxes[k].append((p[0] - ox, p[1] - oy, math.cos(yaw), math.sin(yaw), hx, hy))
+                elif isinstance(shape, px.PhysxCollisionShapeSphere):
+                    dz = mount_height - p[2]
+                    if abs(dz) < shape.radius:
+                        circles[k].append((p[0] - ox, p[1] - oy, math.sqrt(shape.radius**2 - dz**2)))
+                else:
+                    raise TypeError(f"lidar cannot cast against collision shape {type(shape).__name__}")
+        return cls([np.array(b) for b in boxes], [np.array(c) for c in circles], max_range)
+
+    def cast(self, poses: np.ndarray, beam_angles: np.ndarray, out_dist: np.ndarray | None = None,
+             out_kind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """poses: (N, 3) = (x, y, yaw) per slot in the slot frame; beam_angles: (B,) radians,
+        robot frame. Returns distances (N, B) (max_range where nothing is hit) and hit kinds
+        (N, B): HIT_NONE, HIT_WALL (a box) or HIT_SPHERE."""
+        n, b = len(poses), len(beam_angles)
+        if out_dist is None:
+            out_dist = np.empty((n, b), np.float64)
+        if out_kind is None:
+            out_kind = np.empty((n, b), np.int8)
+        _cast(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(beam_angles, np.float64),
+              self._boxes, self._box_start, self._circles, self._circle_start, self.max_range,
+              out_dist, out_kind)
+        return out_dist, out_kind
+
+
+def _yaw_of(pose: sapien.Pose) -> float:
+    w, x, y, z = pose.q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+@numba.njit(cache=True, fastmath=False)
+def _cast(poses, angles, boxes, box_start, circles, circle_start, max_range, out_dist, out_kind):
+    n, nb = poses.shape[0], angles.shape[0]
+    for k in range(n):
+        px_, py_, yaw = poses[k, 0], poses[k, 1], poses[k, 2]
+        for j in range(nb):
+            a = yaw + angles[j]
+            dx, dy = math.cos(a), math.sin(a)
+            best = max_range
+            kind = 0
+            for i in range(box_start[k], box_start[k + 1]):
+                c, s, hx, hy = boxes[i, 2], boxes[i, 3], boxes[i, 4], boxes[i, 5]
+                rx, ry = px_ - boxes[i, 0], py_ - boxes[i, 1]
+                # Ray in the box's frame, then the slab test.
+                ox, oy = c * rx + s * ry, -s * rx + c * ry
+                ux, uy = c * dx + s * dy, -s * dx + c * dy
+                t0, t1 = 0.0, best
+                if abs(ux) < 1e-12:
+                    if abs(ox) > hx:
+                        continue
+                else:
+                    ta, tb = (-hx - ox) / ux, (hx - ox) / ux
+                    if ta > tb:
+                        ta, tb = tb, ta
+                    t0, t1 = max(t0, ta), min(t1, tb)
+                    if t0 > t1:
+                        continue
+                if abs(uy) < 1e-12:
+                    if abs(oy) > hy:
+                        continue
+                else:
+                    ta, tb = (-hy - oy) / uy, (hy - oy) / uy
+                    if ta > tb:
+                        ta, tb = tb, ta
+                    t0, t1 = max(t0, ta), min(t1, tb)
+                    if t0 > t1:
+                        continue
+                if t0 < best:
+                    best = t0
+                    kind = 1
+            for i in range(circle_start[k], circle_start[k + 1]):
+                rx, ry = px_ - circles[i, 0], py_ - circles[i, 1]
+                r = circles[i, 2]
+                bq = rx * dx + ry * dy
+                cq = rx * rx + ry * ry - r * r
+                if cq <= 0.0:
+                    t = 0.0  # the beam starts inside the circle
+                else:
+                    disc = bq * bq - cq
+                    if disc < 0.0 or bq > 0.0:
+                        continue  # misses, or the circle lies behind the beam
+                    t = -bq - math.sqrt(disc)
+                if t < best:
+                    best = t
+                    kind = 2
+            out_dist[k, j] = best
+            out_kind[k, j] = kind
+
+
+def physx_scan(system: px.PhysxCpuSystem, origin: np.ndarray, yaw: float, beam_angles: np.ndarray,
+               max_range: float, is_sphere=None) -> tuple[np.ndarray, np.ndarray]:
+    """The reference: one PhysX raycast per beam from `origin` (world frame, at mount height).
+    `is_sphere(component) -> bool` classifies hits for the hit-kind output."""
+    dist = np.full(len(beam_angles), max_range)
+    kind = np.zeros(len(beam_angles), np.int8)
+    o = np.asarray(origin, np.float32)
+    for j, a in enumerate(beam_angles):
+        d = np.array([math.cos(yaw + a), math.sin(yaw + a), 0.0], np.float32)
+        hit = system.raycast(o, d, max_range)
+        if hit is not None:
+            dist[j] = hit.distance
+            kind[j] = HIT_SPHERE if (is_sphere is not None and is_sphere(hit.component)) else HIT_WALL
+    return dist, kind

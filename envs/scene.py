@@ -1,0 +1,118 @@
+"""SAPIEN scene holding N room slots side by side, each with its own RB-Kairos.
+
+One PhysX system steps all slots at once: a scene step costs about 50 us for 64
+slots, far less than 64 separate scenes. Slots are laid out on a grid far
+enough apart that nothing in one slot can touch or be seen from another (the
+beams are shorter than the spacing). Builds on the CPU PhysX system only, since
+this machine has no rendering device.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+warnings.filterwarnings("ignore", module="sapien._vulkan_tricks")
+import sapien  # noqa: E402
+import sapien.physx as px  # noqa: E402
+
+from .room import RoomSpec  # noqa: E402
+
+URDF_PATH = Path(__file__).parent / "rb_kairos.urdf"
+SLOT_SPACING = 80.0  # m; room outer size is 52 m, beams are 15 m long
+LIDAR_HEIGHT = 0.58  # m above the floor (the build's 0.59 m mount on a root that sinks 0.07 m)
+_DRIVE_DAMPING = 1e6  # joint velocity drives: stiff enough to track a target within one step
+
+
+@dataclass
+class Slot:
+    """One room slot: its room, where it sits in the scene, and its robot."""
+
+    room: RoomSpec
+    origin: np.ndarray
+    robot: px.PhysxArticulation
+    joints: list
+    robot_body: object
+
+
+class RoomScene:
+    """A SAPIEN scene with one RB-Kairos in each of N rooms."""
+
+    def __init__(self, rooms: list[RoomSpec], timestep: float):
+        self.system = px.PhysxCpuSystem()
+        self.scene = sapien.Scene([self.system])
+        self.scene.set_timestep(timestep)
+        self.slots: list[Slot] = []
+        self._sphere_components: set = set()
+        self._wall_components: set = set()
+        side = math.ceil(math.sqrt(len(rooms)))
+        for k, room in enumerate(rooms):
+            origin = np.array([(k % side) * SLOT_SPACING, (k // side) * SLOT_SPACING, 0.0])
+            self._build_room(k, room, origin)
+            robot = self._build_robot(k, origin)
+            body = robot.get_links()[-1]
+            self.slots.append(Slot(room, origin, robot, robot.get_active_joints(), body))
+        self._slot_of_robot = {id(s.robot_body): k for k, s in enumerate(self.slots)}
+        self.scene.step()  # let PhysX register the initial poses
+
+    def _build_room(self, k: int, room: RoomSpec, origin: np.ndarray) -> None:
+        builder = self.scene.create_actor_builder()
+        for b in room.walls + room.boxes:
+            pose = sapien.Pose(
+                [origin[0] + b.center[0], origin[1] + b.center[1], b.height / 2],
+                _quat_z(math.radians(b.yaw_deg)),
+            )
+            builder.add_box_collision(pose, half_size=[b.size[0] / 2, b.size[1] / 2, b.height / 2])
+        walls = builder.build_static(name=f"slot{k}/walls")
+        self._wall_components.add(walls.find_component_by_type(px.PhysxRigidStaticComponent))
+        for s in room.spheres:
+            sb = self.scene.create_actor_builder()
+            sb.add_sphere_collision(sapien.Pose([0, 0, 0]), radius=s.radius)
+            sb.set_initial_pose(sapien.Pose([origin[0] + s.center[0], origin[1] + s.center[1], s.center[2]]))
+            ent = sb.build_static(name=f"slot{k}/{s.name}")
+            self._sphere_components.add(ent.find_component_by_type(px.PhysxRigidStaticComponent))
+
+    def _build_robot(self, k: int, origin: np.ndarray) -> px.PhysxArticulation:
+        loader = self.scene.create_urdf_loader()
+        loader.fix_root_link = True
+        loader.name = f"slot{k}/rb_kairos"
+        robot = loader.load(str(URDF_PATH))
+        robot.set_root_pose(sapien.Pose(origin))
+        for j in robot.get_active_joints():
+            # Zero joint friction, or yaw runs about 0.03 rad/s slow.
+            j.set_drive_properties(stiffness=0.0, damping=_DRIVE_DAMPING, force_limit=1e12)
+            j.set_friction(0.0)
+        return robot
+
+    def slot_of_entity(self, entity) -> int | None:
+        name = entity.name
+        if not name.startswith("slot") or "rb_kairos" in name:
+            return None
+        return int(name[4:].split("/", 1)[0])
+
+    def is_sphere(self, component) -> bool:
+        return component in self._sphere_components
+
+    def contacts(self) -> list[tuple[int, bool]]:
+        """(slot, touched_a_sphere) for every robot in contact with something now."""
+        touching = []
+        for c in self.system.get_contacts():
+            a, b = c.bodies
+            if id(a) in self._slot_of_robot:
+                robot, other = a, b
+            elif id(b) in self._slot_of_robot:
+                robot, other = b, a
+            else:
+                continue
+            # PhysX reports pairs up to 2 x contact offset apart with no impulse.
+            if any(p.separation < 1e-3 for p in c.points):
+                touching.append((self._slot_of_robot[id(robot)], other in self._sphere_components))
+        return touching
+
+
+def _quat_z(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]

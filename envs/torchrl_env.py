@@ -1,0 +1,101 @@
+"""`SafeNavBatchEnv`: N rooms in one process as a native batched TorchRL environment.
+
+batch_size = [N]; every slot may hold a different room. Keys: "observation"
+(N, 53) float32, "action" (N,) int64 (Categorical), "reward" (N, 1), "done",
+"terminated", "truncated", "success", "collision" (N, 1) bool, and
+"path_length", "shortest_path" (N, 1) float32. Slots whose episode ended are
+reset through the standard "_reset" mask (the collectors do this).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .preset import Preset, get_preset
+from .room import RoomSpec, get_room
+from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, NavWorld
+
+
+class SafeNavBatchEnv(EnvBase):
+    """N navigation episodes stepped together, one per room slot."""
+
+    def __init__(self, rooms: str | RoomSpec | list, num_envs: int | None = None,
+                 preset: str | Preset = "paper", seed: int = 0, lidar: str = "fast",
+                 shortest_paths: bool = True, max_steps: int | None = None):
+        if not isinstance(rooms, list):
+            rooms = [rooms] * (num_envs or 1)
+        elif num_envs is not None and num_envs != len(rooms):
+            raise ValueError(f"num_envs={num_envs} but {len(rooms)} rooms were given")
+        specs = [r if isinstance(r, RoomSpec) else get_room(r) for r in rooms]
+        self.preset = preset if isinstance(preset, Preset) else get_preset(preset)
+        if max_steps is not None:
+            self.preset = replace(self.preset, max_steps=int(max_steps))
+        n = len(specs)
+        super().__init__(batch_size=torch.Size([n]), device="cpu")
+        self.world = NavWorld(specs, self.preset, lidar=lidar, shortest_paths=shortest_paths)
+        lo, hi = self.preset.sensor.obs_bounds()
+        flag = Categorical(2, shape=(n, 1), dtype=torch.bool)
+        self.observation_spec = Composite(
+            observation=Bounded(torch.tensor(lo).expand(n, -1), torch.tensor(hi).expand(n, -1),
+                                shape=(n, len(lo)), dtype=torch.float32),
+            success=flag.clone(), collision=flag.clone(),
+            path_length=Unbounded(shape=(n, 1), dtype=torch.float32),
+            shortest_path=Unbounded(shape=(n, 1), dtype=torch.float32),
+            shape=(n,),
+        )
+        self.action_spec = Categorical(self.preset.n_actions, shape=(n,), dtype=torch.int64)
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=torch.float32)
+        self.done_spec = Composite(done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=(n,))
+        self._seed_value = seed
+        self._rngs = [np.random.default_rng([seed, k]) for k in range(n)]
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._seed_value = 0 if seed is None else int(seed)
+        self._rngs = [np.random.default_rng([self._seed_value, k]) for k in range(self.world.n)]
+
+    def rng_state(self) -> list[dict]:
+        """Spawn generators' state, for checkpoints that must resume bit for bit."""
+        return [r.bit_generator.state for r in self._rngs]
+
+    def set_rng_state(self, state: list[dict]) -> None:
+        for r, s in zip(self._rngs, state, strict=True):
+            r.bit_generator.state = s
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.world.n
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        slots = np.arange(n) if mask is None else np.flatnonzero(mask.reshape(n).numpy())
+        if len(slots):
+            self.world.reset_slots(slots, [self._rngs[k] for k in slots])
+        return self._output(self.world.observe(), reward=None)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if action.shape != (self.world.n,):
+            raise ValueError(f"action must have shape ({self.world.n},), got {tuple(action.shape)}")
+        r = self.world.step(action.numpy().astype(np.int64))
+        return self._output(r.obs, reward=r.reward)
+
+    def _output(self, obs: np.ndarray, reward) -> TensorDict:
+        w, n = self.world, self.world.n
+        terminated = torch.from_numpy((w.outcome == OUTCOME_SUCCESS) | (w.outcome == OUTCOME_COLLISION))
+        truncated = torch.from_numpy(w.outcome == 3)
+        out = {
+            "observation": torch.from_numpy(obs),
+            "terminated": terminated.view(n, 1),
+            "truncated": truncated.view(n, 1),
+            "done": (terminated | truncated).view(n, 1),
+            "success": torch.from_numpy(w.outcome == OUTCOME_SUCCESS).view(n, 1),
+            "collision": torch.from_numpy(w.outcome == OUTCOME_COLLISION).view(n, 1),
+            "path_length": torch.from_numpy(w.path_length.astype(np.float32)).view(n, 1),
+            "shortest_path": torch.from_numpy(w.shortest_path.astype(np.float32)).view(n, 1),
+        }
+        if reward is not None:
+            out["reward"] = torch.from_numpy(reward).view(n, 1)
+        return TensorDict(out, batch_size=self.batch_size)

@@ -1,0 +1,199 @@
+"""`NavWorld`: N rooms stepped together; the dynamics, sensing and reward of the task.
+
+This is the one implementation of the task; the Gymnasium env (N = 1) and the
+batched TorchRL env are thin views of it. Everything is numpy, one row per slot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lidar import HIT_NONE, HIT_WALL, LidarCaster, physx_scan
+from .preset import Preset
+from .room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec
+from .scene import LIDAR_HEIGHT, RoomScene
+from .shortest_path import ShortestPaths
+from .spawn import Spawn, draw_spawn
+
+OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
+
+
+@dataclass
+class StepResult:
+    """What one step of all slots returns (row k = slot k)."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    success: np.ndarray
+    collision: np.ndarray
+
+
+class NavWorld:
+    """N room slots with a robot each; step them with one discrete action per slot."""
+
+    def __init__(self, rooms: list[RoomSpec], preset: Preset, lidar: str = "fast",
+                 shortest_paths: bool = True):
+        if lidar not in ("fast", "physx"):
+            raise ValueError(f"lidar must be 'fast' or 'physx', got {lidar!r}")
+        self.rooms = list(rooms)
+        self.n = len(self.rooms)
+        self.preset = preset
+        self.lidar = lidar
+        self.scene = RoomScene(self.rooms, preset.control_period / preset.physics_substeps)
+        sensor = preset.sensor
+        self.beam_angles = np.radians(np.asarray(sensor.beam_angles_deg, np.float64))
+        self.caster = LidarCaster.from_scene(
+            self.scene.scene, np.array([s.origin for s in self.scene.slots]), LIDAR_HEIGHT,
+            sensor.max_range, self.scene.slot_of_entity,
+        )
+        # Body-frame velocity (forward, left, yaw rate) of each action.
+        self._twist = np.array([[a.forward, a.left, a.turn] for a in preset.actions], np.float64)
+        self._goal_half = np.array([r.goal_size for r in self.rooms]) / 2
+        self._paths = {r.name: ShortestPaths(r) for r in self.rooms} if shortest_paths else None
+
+        n = self.n
+        self.pose = np.zeros((n, 3))  # x, y, yaw in the slot frame
+        self.goal = np.zeros((n, 2))
+        self.start = np.zeros((n, 3))
+        self.steps = np.zeros(n, np.int64)
+        self.path_length = np.zeros(n)
+        self.shortest_path = np.full(n, np.nan)
+        self.goal_distance = np.zeros(n)
+        self.outcome = np.zeros(n, np.int8)
+        self.needs_reset = np.ones(n, bool)
+        self._dist = np.empty((n, sensor.n_beams))
+        self._kind = np.empty((n, sensor.n_beams), np.int8)
+
+    # -- episodes -------------------------------------------------------------
+
+    def reset_slots(self, slots: np.ndarray, rngs: list[np.random.Generator] | None = None,
+                    spawns: list[Spawn] | None = None) -> None:
+        """Start a new episode in each of `slots`, from `spawns` or drawn with `rngs`."""
+        for i, k in enumerate(np.asarray(slots, np.int64)):
+            spawn = spawns[i] if spawns is not None else draw_spawn(self.rooms[k], rngs[i])
+            x, y, yaw = spawn.robot
+            slot = self.scene.slots[k]
+            slot.robot.set_qpos(np.array([x, y, yaw], np.float32))
+            slot.robot.set_qvel(np.zeros(3, np.float32))
+            for j in slot.joints:
+                j.set_drive_velocity_target(0.0)
+            qpos = slot.robot.get_qpos()  # float32 round trip: the pose PhysX really holds
+            self.pose[k] = qpos
+            self.start[k] = qpos
+            self.goal[k] = spawn.goal
+            self.steps[k] = 0
+            self.path_length[k] = 0.0
+            self.outcome[k] = OUTCOME_NONE
+            self.needs_reset[k] = False
+            if self._paths is not None:
+                self.shortest_path[k] = self._paths[self.rooms[k].name].length(qpos[:2], spawn.goal)
+        self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Apply one action per slot for one control period."""
+        actions = np.asarray(actions)
+        if actions.shape != (self.n,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f"actions must be {self.n} integers, got shape {actions.shape} dtype {actions.dtype}")
+        if actions.min(initial=0) < 0 or actions.max(initial=0) >= len(self._twist):
+            raise ValueError(f"actions must lie in 0..{len(self._twist) - 1}, got {actions.tolist()}")
+        if self.needs_reset.any():
+            bad = np.flatnonzero(self.needs_reset).tolist()
+            raise RuntimeError(f"step() on slot(s) {bad} whose episode has ended: reset them first")
+
+        twist = self._twist[actions]
+        c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
+        vx = c * twist[:, 0] - s * twist[:, 1]
+        vy = s * twist[:, 0] + c * twist[:, 1]
+        for k, slot in enumerate(self.scene.slots):
+            jx, jy, jyaw = slot.joints
+            jx.set_drive_velocity_target(vx[k])
+            jy.set_drive_velocity_target(vy[k])
+            jyaw.set_drive_velocity_target(twist[k, 2])
+        for _ in range(self.preset.physics_substeps):
+            self.scene.scene.step()
+
+        old_xy = self.pose[:, :2].copy()
+        for k, slot in enumerate(self.scene.slots):
+            self.pose[k] = slot.robot.get_qpos()
+        self.steps += 1
+        self.path_length += np.hypot(*(self.pose[:, :2] - old_xy).T)
+
+        collision = np.zeros(self.n, bool)
+        for k, sphere in self.scene.contacts():
+            if not sphere or self.preset.spheres_end_episode:
+                collision[k] = True
+        success = _touches_goal(self.pose, self.goal, self._goal_half) & ~collision
+
+        old_distance = self.goal_distance
+        self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
+        r = self.preset.reward
+        reward = r.progress_scale * (old_distance - self.goal_distance)
+        reward = np.where(success, r.reach, np.where(collision, r.crash, reward))
+        terminated = success | collision
+        truncated = ~terminated & (self.steps >= self.preset.max_steps)
+        self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
+            collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
+        self.needs_reset |= terminated | truncated
+        return StepResult(self.observe(), reward.astype(np.float32), terminated, truncated, success, collision)
+
+    # -- sensing --------------------------------------------------------------
+
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """Beam distances (N, B) in metres and hit kinds (N, B)."""
+        if self.lidar == "fast":
+            return self.caster.cast(self.pose, self.beam_angles, self._dist, self._kind)
+        for k, slot in enumerate(self.scene.slots):
+            origin = slot.origin + np.array([self.pose[k, 0], self.pose[k, 1], LIDAR_HEIGHT])
+            self._dist[k], self._kind[k] = physx_scan(
+                self.scene.system, origin, self.pose[k, 2], self.beam_angles,
+                self.preset.sensor.max_range, self.scene.is_sphere)
+        return self._dist, self._kind
+
+    def observe(self) -> np.ndarray:
+        """The preset's observation vector for every slot, float32 (N, obs_size)."""
+        sensor = self.preset.sensor
+        dist, kind = self.scan()
+        ranges = np.minimum(dist, sensor.max_range) / sensor.max_range
+        n = self.n
+        obs = np.empty((n, sensor.obs_size), np.float32)
+        nb = sensor.n_beams
+        if sensor.values_per_beam == 1:
+            obs[:, :nb] = ranges
+        else:
+            block = obs[:, : 3 * nb].reshape(n, nb, 3)
+            block[:, :, 0] = kind == HIT_WALL
+            block[:, :, 1] = kind == HIT_NONE
+            block[:, :, 2] = ranges
+        delta = self.goal - self.pose[:, :2]
+        angle = np.degrees(_wrap(np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[:, 2]))
+        distance = np.hypot(delta[:, 0], delta[:, 1])
+        a = angle / 180.0
+        obs[:, sensor.goal_angle_index] = (a + 1.0) / 2.0 if sensor.goal_angle_encoding == "unit" else a
+        obs[:, sensor.goal_distance_index] = np.minimum(distance / sensor.goal_distance_scale, 1.0)
+        return obs
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _touches_goal(pose: np.ndarray, goal: np.ndarray, goal_half: np.ndarray) -> np.ndarray:
+    """Separating-axis test: the robot's rotated collider rectangle against the axis-aligned tile."""
+    d = goal - pose[:, :2]
+    c, s = np.abs(np.cos(pose[:, 2])), np.abs(np.sin(pose[:, 2]))
+    hl, hw = ROBOT_LENGTH / 2, ROBOT_WIDTH / 2
+    gx, gy = goal_half[:, 0], goal_half[:, 1]
+    # World axes: robot's extent along x and y.
+    sep_x = np.abs(d[:, 0]) > hl * c + hw * s + gx
+    sep_y = np.abs(d[:, 1]) > hl * s + hw * c + gy
+    # Robot axes: tile's extent along the robot's heading and its left.
+    cs, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    du = np.abs(d[:, 0] * cs + d[:, 1] * sn)
+    dv = np.abs(-d[:, 0] * sn + d[:, 1] * cs)
+    sep_u = du > hl + gx * c + gy * s
+    sep_v = dv > hw + gx * s + gy * c
+    return ~(sep_x | sep_y | sep_u | sep_v)
