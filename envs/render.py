@@ -46,6 +46,6 @@ def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 4
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
     if path is not None:
-        fig.savefig(path)
+        fig.savefig(path, format="png")
     plt.close(fig)
     return image
