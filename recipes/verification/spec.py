@@ -130,3 +130,18 @@ def box_arrays(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     if lo.shape != hi.shape or np.any(hi < lo):
         raise ValueError(f"{problem.name}: empty or malformed input box")
     return lo, hi
+
+
+def check_dimensions(problem: Problem, n_in: int, n_out: int) -> None:
+    """Raise a clear error when the property does not fit the network."""
+    from .errors import VerificationInputError
+
+    if len(problem.lower) != n_in:
+        raise VerificationInputError(
+            f"property {problem.name!r} has {len(problem.lower)} inputs but the network has {n_in}"
+        )
+    region = problem.unsafe_region()
+    if region.n_out != n_out:
+        raise VerificationInputError(
+            f"property {problem.name!r} refers to {region.n_out} outputs but the network has {n_out}"
+        )
