@@ -45,7 +45,7 @@ class SafeNavEnv(gym.Env):
         if spawn is not None and not isinstance(spawn, Spawn):
             raise TypeError(f"options['spawn'] must be a safenav.spawn.Spawn, got {type(spawn).__name__}")
         self.world.reset_slots(np.array([0]), rngs=[self.np_random], spawns=[spawn] if spawn else None)
-        return self.world.observe()[0], self._info()
+        return self.world.observe(np.array([0]))[0].copy(), self._info()
 
     def step(self, action):
         if not self.action_space.contains(action):

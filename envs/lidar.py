@@ -69,17 +69,18 @@ class LidarCaster:
                     raise TypeError(f"lidar cannot cast against collision shape {type(shape).__name__}")
         return cls([np.array(b) for b in boxes], [np.array(c) for c in circles], max_range)
 
-    def cast(self, poses: np.ndarray, beam_angles: np.ndarray, out_dist: np.ndarray | None = None,
-             out_kind: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """poses: (N, 3) = (x, y, yaw) per slot in the slot frame; beam_angles: (B,) radians,
-        robot frame. Returns distances (N, B) (max_range where nothing is hit) and hit kinds
-        (N, B): HIT_NONE, HIT_WALL (a box) or HIT_SPHERE."""
-        n, b = len(poses), len(beam_angles)
-        if out_dist is None:
-            out_dist = np.empty((n, b), np.float64)
-        if out_kind is None:
-            out_kind = np.empty((n, b), np.int8)
-        _cast(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(beam_angles, np.float64),
+    def cast(self, poses: np.ndarray, beam_angles: np.ndarray, slots: np.ndarray | None = None,
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """poses: (M, 3) = (x, y, yaw) in the slot frame, one row per slot of `slots` (default: all
+        slots in order); beam_angles: (B,) radians, robot frame. Returns distances (M, B)
+        (max_range where nothing is hit) and hit kinds (M, B): HIT_NONE, HIT_WALL (a box) or
+        HIT_SPHERE."""
+        slots = np.arange(self.n_slots) if slots is None else np.asarray(slots, np.int64)
+        if len(poses) != len(slots):
+            raise ValueError(f"{len(poses)} poses for {len(slots)} slots")
+        out_dist = np.empty((len(slots), len(beam_angles)), np.float64)
+        out_kind = np.empty((len(slots), len(beam_angles)), np.int8)
+        _cast(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(beam_angles, np.float64), slots,
               self._boxes, self._box_start, self._circles, self._circle_start, self.max_range,
               out_dist, out_kind)
         return out_dist, out_kind
@@ -91,10 +92,11 @@ def _yaw_of(pose: sapien.Pose) -> float:
 
 
 @numba.njit(cache=True, fastmath=False)
-def _cast(poses, angles, boxes, box_start, circles, circle_start, max_range, out_dist, out_kind):
+def _cast(poses, angles, slots, boxes, box_start, circles, circle_start, max_range, out_dist, out_kind):
     n, nb = poses.shape[0], angles.shape[0]
-    for k in range(n):
-        px_, py_, yaw = poses[k, 0], poses[k, 1], poses[k, 2]
+    for row in range(n):
+        k = slots[row]
+        px_, py_, yaw = poses[row, 0], poses[row, 1], poses[row, 2]
         for j in range(nb):
             a = yaw + angles[j]
             dx, dy = math.cos(a), math.sin(a)
@@ -145,8 +147,8 @@ def _cast(poses, angles, boxes, box_start, circles, circle_start, max_range, out
                 if t < best:
                     best = t
                     kind = 2
-            out_dist[k, j] = best
-            out_kind[k, j] = kind
+            out_dist[row, j] = best
+            out_kind[row, j] = kind
 
 
 def physx_scan(system: px.PhysxCpuSystem, origin: np.ndarray, yaw: float, beam_angles: np.ndarray,

@@ -73,7 +73,8 @@ class SafeNavBatchEnv(EnvBase):
         slots = np.arange(n) if mask is None else np.flatnonzero(mask.reshape(n).numpy())
         if len(slots):
             self.world.reset_slots(slots, [self._rngs[k] for k in slots])
-        return self._output(self.world.observe(), reward=None)
+        # Only the reset slots need a new scan; the others keep their latest observation.
+        return self._output(self.world.observe(slots), reward=None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -87,7 +88,7 @@ class SafeNavBatchEnv(EnvBase):
         terminated = torch.from_numpy((w.outcome == OUTCOME_SUCCESS) | (w.outcome == OUTCOME_COLLISION))
         truncated = torch.from_numpy(w.outcome == 3)
         out = {
-            "observation": torch.from_numpy(obs),
+            "observation": torch.from_numpy(np.array(obs)),  # a copy: the world reuses its buffer
             "terminated": terminated.view(n, 1),
             "truncated": truncated.view(n, 1),
             "done": (terminated | truncated).view(n, 1),

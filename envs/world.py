@@ -53,7 +53,9 @@ class NavWorld:
         # Body-frame velocity (forward, left, yaw rate) of each action.
         self._twist = np.array([[a.forward, a.left, a.turn] for a in preset.actions], np.float64)
         self._goal_half = np.array([r.goal_size for r in self.rooms]) / 2
-        self._paths = {r.name: ShortestPaths(r) for r in self.rooms} if shortest_paths else None
+        # One path graph per distinct room, not per slot.
+        self._paths = {r.name: ShortestPaths(r) for r in {r.name: r for r in self.rooms}.values()} \
+            if shortest_paths else None
 
         n = self.n
         self.pose = np.zeros((n, 3))  # x, y, yaw in the slot frame
@@ -65,8 +67,7 @@ class NavWorld:
         self.goal_distance = np.zeros(n)
         self.outcome = np.zeros(n, np.int8)
         self.needs_reset = np.ones(n, bool)
-        self._dist = np.empty((n, sensor.n_beams))
-        self._kind = np.empty((n, sensor.n_beams), np.int8)
+        self.obs = np.zeros((n, sensor.obs_size), np.float32)  # the latest observation of every slot
 
     # -- episodes -------------------------------------------------------------
 
@@ -138,38 +139,47 @@ class NavWorld:
         self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
             collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
         self.needs_reset |= terminated | truncated
-        return StepResult(self.observe(), reward.astype(np.float32), terminated, truncated, success, collision)
+        return StepResult(self.observe().copy(), reward.astype(np.float32), terminated, truncated, success, collision)
 
     # -- sensing --------------------------------------------------------------
 
-    def scan(self) -> tuple[np.ndarray, np.ndarray]:
-        """Beam distances (N, B) in metres and hit kinds (N, B)."""
+    def scan(self, slots: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Beam distances (M, B) in metres and hit kinds (M, B) of `slots` (default: all)."""
+        slots = np.arange(self.n) if slots is None else np.asarray(slots, np.int64)
         if self.lidar == "fast":
-            return self.caster.cast(self.pose, self.beam_angles, self._dist, self._kind)
-        for k, slot in enumerate(self.scene.slots):
-            origin = slot.origin + np.array([self.pose[k, 0], self.pose[k, 1], LIDAR_HEIGHT])
-            self._dist[k], self._kind[k] = physx_scan(
-                self.scene.system, origin, self.pose[k, 2], self.beam_angles,
-                self.preset.sensor.max_range, self.scene.is_sphere)
-        return self._dist, self._kind
-
-    def observe(self) -> np.ndarray:
-        """The preset's observation vector for every slot, float32 (N, obs_size)."""
+            return self.caster.cast(self.pose[slots], self.beam_angles, slots)
         sensor = self.preset.sensor
-        dist, kind = self.scan()
+        dist = np.empty((len(slots), sensor.n_beams))
+        kind = np.empty((len(slots), sensor.n_beams), np.int8)
+        for row, k in enumerate(slots):
+            slot = self.scene.slots[k]
+            origin = slot.origin + np.array([self.pose[k, 0], self.pose[k, 1], LIDAR_HEIGHT])
+            dist[row], kind[row] = physx_scan(self.scene.system, origin, self.pose[k, 2], self.beam_angles,
+                                              sensor.max_range, self.scene.is_sphere)
+        return dist, kind
+
+    def observe(self, slots: np.ndarray | None = None) -> np.ndarray:
+        """Recompute the observation of `slots` (default: all); returns every slot's, float32 (N, obs_size)."""
+        slots = np.arange(self.n) if slots is None else np.asarray(slots, np.int64)
+        if len(slots):
+            self.obs[slots] = self._observation(slots)
+        return self.obs
+
+    def _observation(self, slots: np.ndarray) -> np.ndarray:
+        sensor = self.preset.sensor
+        dist, kind = self.scan(slots)
         ranges = np.minimum(dist, sensor.max_range) / sensor.max_range
-        n = self.n
-        obs = np.empty((n, sensor.obs_size), np.float32)
-        nb = sensor.n_beams
+        m, nb = len(slots), sensor.n_beams
+        obs = np.empty((m, sensor.obs_size), np.float32)
         if sensor.values_per_beam == 1:
             obs[:, :nb] = ranges
         else:
-            block = obs[:, : 3 * nb].reshape(n, nb, 3)
+            block = obs[:, : 3 * nb].reshape(m, nb, 3)
             block[:, :, 0] = kind == HIT_WALL
             block[:, :, 1] = kind == HIT_NONE
             block[:, :, 2] = ranges
-        delta = self.goal - self.pose[:, :2]
-        angle = np.degrees(_wrap(np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[:, 2]))
+        delta = self.goal[slots] - self.pose[slots, :2]
+        angle = np.degrees(_wrap(np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[slots, 2]))
         distance = np.hypot(delta[:, 0], delta[:, 1])
         a = angle / 180.0
         obs[:, sensor.goal_angle_index] = (a + 1.0) / 2.0 if sensor.goal_angle_encoding == "unit" else a

@@ -1,0 +1,81 @@
+"""Evaluation speed: one checkpoint in the six test rooms, episodes and environment steps per second.
+
+Without --checkpoint it evaluates an untrained (seeded) actor, whose episodes run long (mostly
+timeouts or early collisions): a pessimistic load. The projection to the paper's 162,000 episodes
+is made from the measured episode rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+PAPER_EPISODES = 3 * 3 * 6 * 3 * 1000  # methods x training seeds x rooms x eval seeds x episodes
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--checkpoint", default=None, help="checkpoint to evaluate (default: an untrained actor)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per room and seed (default 100)")
+    p.add_argument("--seeds", default="0,1", help="comma-separated evaluation seeds (default 0,1)")
+    p.add_argument("--num-envs", type=int, default=64, help="room slots per world (default 64)")
+    p.add_argument("--workers", type=int, default=0, help="worker processes (default 0 = automatic)")
+    p.add_argument("--greedy", action="store_true", help="greedy actions instead of sampling")
+
+
+def _untrained_checkpoint(folder: Path) -> Path:
+    import torch
+
+    from safenav.preset import PAPER
+    from safenav_recipes.checkpoint import save_checkpoint
+    from safenav_recipes.policy import mlp
+
+    torch.manual_seed(0)
+    actor = mlp(PAPER.sensor.obs_size, PAPER.hidden_layers, PAPER.n_actions)
+    path = folder / "untrained.pt"
+    save_checkpoint(path, actor=actor, critic=None, meta={
+        "preset": PAPER.name, "obs_size": PAPER.sensor.obs_size, "n_actions": PAPER.n_actions,
+        "hidden": list(PAPER.hidden_layers)})
+    return path
+
+
+def run(args: argparse.Namespace) -> dict:
+    from safenav_recipes.evaluation import TEST_ROOMS, EvalConfig, evaluate, resolve_workers
+
+    seeds = tuple(int(s) for s in args.seeds.split(","))
+    config = EvalConfig(rooms=TEST_ROOMS, seeds=seeds, episodes=args.episodes, greedy=args.greedy,
+                        num_envs=args.num_envs, workers=args.workers)
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt = args.checkpoint or str(_untrained_checkpoint(Path(tmp)))
+        t0 = time.perf_counter()
+        result = evaluate([ckpt], config)
+        seconds = time.perf_counter() - t0
+    n = result.episodes.num_rows
+    timing = result.timing
+    steps = int(result.episodes["steps"].to_numpy().sum())
+    outcomes = result.episodes["outcome"].to_pylist()
+    eps = n / seconds
+    return {
+        "checkpoint": args.checkpoint or "untrained (seeded mlp)",
+        "rooms": len(TEST_ROOMS),
+        "episodes": n,
+        "env_steps": steps,
+        "mean_episode_steps": steps / n,
+        "timeout_share": outcomes.count("timeout") / n,
+        "workers": resolve_workers(config, n),
+        "num_envs": args.num_envs,
+        "seconds": seconds,
+        "episodes_per_s": eps,
+        "steps_per_s": steps / seconds,
+        # Slots stepped per second, idle tail slots included: the rate a long run approaches.
+        "slot_steps_per_s": timing["slot_steps"] / seconds,
+        "slot_utilization": steps / timing["slot_steps"],
+        # CPU the rollouts got per wall second (< workers when the cores are shared).
+        "cores_used": timing["rollout_cpu_s"] / seconds,
+        "paper_episodes": PAPER_EPISODES,
+        "projected_paper_minutes": PAPER_EPISODES / eps / 60,
+        # Longest mean episode (steps) for which 162,000 episodes fit in 15 minutes at slot_steps_per_s.
+        "max_mean_steps_for_goal": timing["slot_steps"] / seconds * 900 / PAPER_EPISODES,
+        "goal_minutes": 15.0,
+    }

@@ -1,0 +1,113 @@
+"""Evaluate checkpoints the way the paper tests them: `python -m safenav_recipes.evaluate CKPT ... --out DIR`.
+
+A thin script over `safenav_recipes.evaluation`; `artifact evaluate` shares its arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .evaluation import TEST_ROOMS, EvalConfig, EvalResult, evaluate, write_results
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The evaluation options, shared by this script and `artifact evaluate`."""
+    p.add_argument("checkpoints", nargs="+", metavar="CHECKPOINT",
+                   help="safenav checkpoints (.pt) or ONNX actors (.onnx)")
+    p.add_argument("--rooms", type=_names, default=TEST_ROOMS,
+                   help=f"comma-separated rooms or room files (default: {','.join(TEST_ROOMS)})")
+    p.add_argument("--seeds", type=_ints, default=(0, 1, 2), help="comma-separated evaluation seeds (default 0,1,2)")
+    p.add_argument("--episodes", type=int, default=1000, help="episodes per room and seed (default 1000)")
+    p.add_argument("--greedy", action="store_true", help="take the most likely action (default: sample, as the authors)")
+    p.add_argument("--workers", type=int, default=0, help="worker processes (default 0 = automatic)")
+    p.add_argument("--num-envs", type=int, default=64, help="room slots stepped together (default 64)")
+    p.add_argument("--preset", default="paper", help="preset of ONNX actors (default paper)")
+    p.add_argument("--out", required=True, help="output folder: episodes.parquet, summary.csv, summary.json")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    return EvalConfig(rooms=tuple(args.rooms), seeds=tuple(args.seeds), episodes=args.episodes,
+                      greedy=args.greedy, num_envs=args.num_envs, workers=args.workers,
+                      onnx_preset=args.preset)
+
+
+def run_from_args(args: argparse.Namespace) -> EvalResult:
+    """Evaluate, write the result files, print the summary; input errors propagate."""
+    config = config_from_args(args)
+    total = len(args.checkpoints) * len(config.rooms) * len(config.seeds) * config.episodes
+    bar = None
+
+    def progress(n: int) -> None:
+        nonlocal bar
+        if bar is None:  # opened on the first finished episode, so bad input prints no empty bar
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, unit="ep", desc="evaluate", file=sys.stderr, dynamic_ncols=True)
+        bar.update(n)
+
+    try:
+        result = evaluate(args.checkpoints, config, progress=None if args.no_progress else progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    paths = write_results(result, args.out)
+    if args.json:
+        print(json.dumps(json.loads(paths["summary_json"].read_text()), indent=2, sort_keys=True))
+    else:
+        _print_table(result)
+        print(f"wrote {', '.join(str(p) for p in paths.values())}")
+    return result
+
+
+def _print_table(result: EvalResult) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    def ci(r, key):
+        m, lo, hi = r[f"{key}_rate"], r[f"{key}_ci_low"], r[f"{key}_ci_high"]
+        return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
+
+    t = Table(title=f"evaluation ({result.meta['action_selection']} actions, seeds {result.meta['seeds']})")
+    for col in ("checkpoint", "room", "obstacles m2", "min gap m", "n", "success", "collision", "timeout",
+                "deviation"):
+        t.add_column(col)
+    for r in result.summary:
+        dev = r["deviation_mean"]
+        dev_text = "-" if dev != dev else f"{dev:.3f} [{r['deviation_ci_low']:.3f}, {r['deviation_ci_high']:.3f}]"
+        t.add_row(r["checkpoint"], r["room"], f"{r['obstacle_area_m2']:.1f}", f"{r['min_gap_m']:.3f}",
+                  str(r["episodes"]), ci(r, "success"), ci(r, "collision"), ci(r, "timeout"), dev_text)
+    Console(width=None if sys.stdout.isatty() else 160).print(t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from safenav.room import RoomFileError
+
+    from .evaluation import EvaluationError
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    add_arguments(parser)
+    try:
+        run_from_args(parser.parse_args(argv))
+    except (EvaluationError, RoomFileError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
