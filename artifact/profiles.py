@@ -24,7 +24,7 @@ class Profile:
     eval_episodes: int
     """Episodes per (policy, room, seed) (paper: 1000)."""
     eval_model: str
-    """Which checkpoint of a run is tested: "best-1" = best rolling success of the last stage."""
+    """Which checkpoint of a run is tested: "best" = highest rolling success in the last stage, or a file stem."""
     verify_models: int
     """Best checkpoints per run that are verified (paper Table 2: the 5 best models)."""
     verify_half_width: float
@@ -42,13 +42,13 @@ _TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envT
 
 PAPER = Profile(
     name="paper", train_profile="paper", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
-    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best-1",
-    verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_seconds=10.0,
+    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best",
+    verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_seconds=2.0,
 )
 
 QUICK = Profile(
     name="quick", train_profile="quick", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
-    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best-1",
+    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
     verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_seconds=0.5,
 )
 

@@ -1,0 +1,110 @@
+"""`artifact reproduce-all`: every table and figure of the paper from pinned seeds.
+
+Trains 3 methods x 3 seeds, evaluates each in the six test rooms, verifies each,
+then writes tables/, figures/, REPORT.md and manifest.json under --out. Steps
+are cached: a rerun skips finished steps, an interrupted run resumes, a changed
+configuration reruns only what depends on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import sys
+import time
+from pathlib import Path
+
+from safenav_artifact.cli import EXIT_FAILED, BadInput
+
+
+def add_parser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="run the whole pipeline: train, evaluate, verify, report", description=__doc__)
+    p.add_argument("--profile", default="paper", help="paper (the paper's budgets; default) or quick (~10 minutes)")
+    p.add_argument("--jobs", type=int, default=2, help="steps run at once (default: 2, this machine's cores)")
+    p.add_argument("--out", default=None, help="output folder (default: results/<profile>)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local processes, or Ray tasks for training/evaluation/verification (RAY_ADDRESS)")
+    p.add_argument("--dry-run", action="store_true", help="list the steps that would run, run nothing")
+    p.add_argument("--json", action="store_true", help="print the final manifest as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from safenav_artifact.pipeline import Pipeline, StepFailed, code_version, machine
+    from safenav_artifact.profiles import get_profile
+    from safenav_artifact.steps import build_steps
+    from safenav_recipes.atomic import write_json
+
+    try:
+        profile = get_profile(args.profile)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    if args.jobs < 1:
+        raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
+    out = Path(args.out or Path("results") / profile.name)
+    manifest_path = out / "manifest.json"
+    if manifest_path.exists():
+        held = json.loads(manifest_path.read_text()).get("profile", {})
+        if held.get("name") != profile.name:
+            raise BadInput(f"{out} holds results of profile {held.get('name')!r}, not {profile.name!r}; "
+                           "pick another --out")
+    elif out.exists() and any(out.iterdir()):
+        raise BadInput(f"{out} is not empty and holds no manifest.json of this pipeline; pick another --out")
+
+    pipeline = Pipeline(build_steps(profile), out)
+    pending = pipeline.pending()
+    if args.dry_run:
+        for sid in pipeline.order():
+            print(f"{'run ' if sid in pending else 'skip'}  {sid}")
+        return 0
+    print(f"{len(pending)} of {len(pipeline.steps)} steps to run under {out} ({args.executor}, {args.jobs} jobs)",
+          file=sys.stderr, flush=True)
+
+    started = time.time()
+    manifest = {"profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
+                "status": "incomplete", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    write_json(manifest_path, manifest)
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(pipeline.steps), initial=len(pipeline.steps) - len(pending), unit="step",
+               disable=None, file=sys.stderr)
+
+    def progress(sid: str, what: str) -> None:
+        if what != "start":
+            bar.update(1)
+        bar.write(f"{sid}: {what}")
+
+    try:
+        records = pipeline.run(jobs=args.jobs, executor=args.executor, progress=progress)
+    except StepFailed as e:
+        bar.close()
+        print(f"error: {e}\n{e.details}", file=sys.stderr)
+        if "No space left" in e.details or "ENOSPC" in e.details:
+            print("error: the disk is full; finished steps are kept, free space and rerun", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as e:
+        bar.close()
+        if e.errno == errno.ENOSPC:
+            print("error: the disk is full; finished steps are kept, free space and rerun", file=sys.stderr)
+            return EXIT_FAILED
+        raise
+    bar.close()
+    manifest.update({
+        "status": "complete", "wall_s_this_run": round(time.time() - started, 1),
+        "step_keys": pipeline.keys,
+        "step_seconds": {sid: rec["seconds"] for sid, rec in records.items()},
+        "total_step_seconds": round(sum(rec["seconds"] for rec in records.values()), 1),
+        "seeds": {"train": list(profile.train_seeds), "eval": list(profile.eval_seeds)},
+        "code_versions": sorted({rec["code_version"] for rec in records.values()}),
+    })
+    write_json(manifest_path, manifest)
+    # The report reads the manifest's step times; regenerate it now that they are final.
+    from safenav_artifact.report import write_report
+
+    write_report(out, profile.as_dict())
+    if args.json:
+        print(json.dumps(manifest, sort_keys=True))
+    else:
+        print(f"done: {out}/REPORT.md")
+    return 0

@@ -1,0 +1,26 @@
+"""The paper's own numbers (SAC '22, Tables 1 and 2, Section 4.1), to set beside the reproduction's."""
+
+ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
+
+# Table 1: collision-rate gain over E2E, percentage points, per room, then the total average.
+TABLE1 = {
+    "tol": {"finalEnv": 7.6, "envTest1": 11.0, "envTest2": 8.0, "envTest3": 9.0, "envTest4": 14.0, "envTest5": 12.0,
+            "average": 10.1},
+    "ft": {"finalEnv": -2.0, "envTest1": -3.0, "envTest2": 1.0, "envTest3": -1.0, "envTest4": 3.0, "envTest5": -3.0,
+           "average": -0.8},
+}
+
+# Table 2: violation rate (%), mean +- std over the 5 best models x 3 seeds.
+TABLE2 = {
+    "tol": {"Theta0": (5.7, 0.3), "Theta1": (6.3, 1.1), "Theta2": (5.2, 0.2), "Theta3": (9.6, 0.5),
+            "Theta4": (7.5, 0.9), "mean": (6.86, None)},
+    "e2e": {"Theta0": (12.5, 1.3), "Theta1": (8.8, 0.6), "Theta2": (11.4, 0.2), "Theta3": (9.2, 0.5),
+            "Theta4": (10.3, 0.6), "mean": (10.44, None)},
+    "ft": {"Theta0": (11.4, 0.4), "Theta1": (9.4, 0.5), "Theta2": (8.5, 0.1), "Theta3": (8.4, 0.8),
+           "Theta4": (9.4, 1.3), "mean": (9.42, None)},
+}
+
+# Training (Fig. 4a): E2E needs about 6M steps to a constant high success rate, above 80 %.
+E2E_TRAINING_SUCCESS = 0.80
+
+METHOD_NAMES = {"e2e": "E2E", "tol": "ToL", "ft": "FT"}

@@ -1,0 +1,134 @@
+"""The steps of `artifact reproduce-all`: train, evaluate, verify, report.
+
+Each function takes its step's configuration (JSON) and the output folder, does
+its work through the recipes' own APIs (the same code the recipe scripts run),
+writes its files under the output folder and returns a small dict of outputs
+that the pipeline stores in the step's record.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from .pipeline import Step
+from .profiles import Profile
+
+
+def run_name(method: str, seed: int) -> str:
+    return f"{method}-s{seed}"
+
+
+def build_steps(profile: Profile) -> list[Step]:
+    """The pipeline of one profile: 3 methods x 3 seeds trained, each evaluated and verified, then the report."""
+    steps: list[Step] = []
+    for method in profile.methods:
+        for seed in profile.train_seeds:
+            name = run_name(method, seed)
+            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step",
+                              {"method": method, "seed": seed, "profile": profile.train_profile}, kind="remote"))
+            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
+                "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
+                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
+            }, deps=(f"train/{name}",), kind="remote"))
+            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
+                "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
+                "confidence": profile.verify_confidence, "bracket_seconds": profile.bracket_seconds,
+                "estimate_seed": 0,
+            }, deps=(f"train/{name}",), kind="remote"))
+    every = tuple(s.id for s in steps)
+    steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every))
+    return steps
+
+
+# -- train ----------------------------------------------------------------------
+
+
+def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    from safenav.preset import get_preset
+    from safenav_recipes.curriculum import load_curriculum
+    from safenav_recipes.train import TrainConfig, config_hash, train
+
+    run_dir = out / "runs" / run_name(config["method"], config["seed"])
+    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"], out=str(run_dir))
+    curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
+                                 n_hidden=len(get_preset(cfg.preset).hidden_layers))
+    wanted = config_hash(cfg, curriculum)
+    saved = run_dir / "config.json"
+    if saved.exists() and json.loads(saved.read_text()).get("config_hash") != wanted:
+        shutil.rmtree(run_dir)  # a run of an older configuration: this pipeline's own cache, stale
+    summary = train(cfg, resume=True, quiet=True)
+    return {"run_dir": str(run_dir.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
+            "final": summary.get("final"), "wall_s": summary.get("wall_s")}
+
+
+def _best_checkpoints(out: Path, run: str, k: int) -> list[Path]:
+    """The k best checkpoints of a run's last stage, best first (best.json is kept sorted)."""
+    best = json.loads((out / "runs" / run / "checkpoints" / "best.json").read_text())
+    paths = [out / "runs" / run / "checkpoints" / e["file"] for e in best[:k]]
+    if not paths:
+        raise RuntimeError(f"run {run} kept no best checkpoints")
+    return paths
+
+
+# -- evaluate -------------------------------------------------------------------
+
+
+def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    from safenav_recipes.evaluation import EvalConfig, evaluate, write_results
+
+    ckpt = _best_checkpoints(out, config["run"], 1)[0] if config["model"] == "best" else \
+        out / "runs" / config["run"] / "checkpoints" / f"{config['model']}.pt"
+    cfg = EvalConfig(rooms=tuple(config["rooms"]), seeds=tuple(config["eval_seeds"]),
+                     episodes=config["episodes"], workers=1)
+    result = evaluate([str(ckpt)], cfg)
+    written = write_results(result, out / "eval" / config["run"])
+    return {"files": {k: str(Path(v).relative_to(out)) for k, v in written.items()}}
+
+
+# -- verify ---------------------------------------------------------------------
+
+
+def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    import torch
+
+    from safenav.preset import get_preset
+    from safenav_recipes.atomic import write_json
+    from safenav_recipes.checkpoint import load_actor
+    from safenav_recipes.verification import (
+        BracketConfig,
+        EstimateConfig,
+        certified_bracket,
+        compile_properties,
+        from_torch,
+        violation_rates,
+    )
+
+    torch.set_num_threads(1)
+    rows = []
+    for path in _best_checkpoints(out, config["run"], config["models"]):
+        actor, meta = load_actor(path)
+        net = from_torch(actor)
+        props = compile_properties(get_preset(meta["preset"]))
+        estimates = violation_rates(net, list(props), EstimateConfig(
+            half_width=config["half_width"], confidence=config["confidence"], seed=config["estimate_seed"]))
+        for prop, est in zip(props, estimates, strict=True):
+            br = certified_bracket(net, prop, BracketConfig(time_budget=config["bracket_seconds"]))
+            rows.append({"model": path.name, "step": meta.get("step"), "property": prop.name,
+                         "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
+                         "samples": est.samples, "bracket_lower": br.lower, "bracket_upper": br.upper,
+                         "boxes": br.boxes})
+    target = out / "verify" / f"{config['run']}.json"
+    write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
+    return {"file": str(target.relative_to(out))}
+
+
+# -- report ---------------------------------------------------------------------
+
+
+def report_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    from .report import write_report
+
+    return write_report(out, config["profile"])

@@ -1,0 +1,28 @@
+"""Small real step functions for the pipeline tests: they write files and count their runs."""
+
+import json
+from pathlib import Path
+
+
+def _count(out: Path, name: str) -> None:
+    log = out / "calls.log"
+    with open(log, "a") as f:
+        f.write(name + "\n")
+
+
+def make_number(config, out: Path):
+    _count(out, f"number:{config['value']}")
+    (out / f"number-{config['value']}.txt").write_text(str(config["value"]))
+    return {"value": config["value"]}
+
+
+def add_numbers(config, out: Path):
+    _count(out, "sum")
+    total = sum(int((out / f"number-{v}.txt").read_text()) for v in config["values"])
+    (out / "sum.json").write_text(json.dumps(total))
+    return {"sum": total}
+
+
+def fail(config, out: Path):
+    _count(out, "fail")
+    raise RuntimeError("this step fails on purpose")

@@ -1,0 +1,86 @@
+"""The cached step graph of reproduce-all: skips, resumes, reruns only what changed, stops on failure."""
+
+import json
+
+import pytest
+
+from safenav_artifact.cli import main
+from safenav_artifact.pipeline import Pipeline, Step, StepFailed
+from safenav_artifact.profiles import PAPER, QUICK
+from safenav_artifact.steps import build_steps
+
+
+def _steps(a=1, b=2):
+    return [
+        Step("n/a", "pipeline_steps:make_number", {"value": a}),
+        Step("n/b", "pipeline_steps:make_number", {"value": b}),
+        Step("sum", "pipeline_steps:add_numbers", {"values": [a, b]}, deps=("n/a", "n/b")),
+    ]
+
+
+def _calls(out):
+    return (out / "calls.log").read_text().split()
+
+
+def test_steps_run_once_and_are_skipped_on_rerun(tmp_path):
+    records = Pipeline(_steps(), tmp_path).run()
+    assert records["sum"]["outputs"] == {"sum": 3}
+    assert records["sum"]["code_version"] and records["sum"]["seconds"] >= 0
+    assert sorted(_calls(tmp_path)) == ["number:1", "number:2", "sum"]
+    Pipeline(_steps(), tmp_path).run()
+    assert len(_calls(tmp_path)) == 3, "a finished step ran again"
+
+
+def test_a_changed_configuration_reruns_only_what_depends_on_it(tmp_path):
+    Pipeline(_steps(1, 2), tmp_path).run()
+    Pipeline(_steps(1, 5), tmp_path).run()
+    assert _calls(tmp_path)[3:] == ["number:5", "sum"]
+    assert json.loads((tmp_path / "sum.json").read_text()) == 6
+
+
+def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
+    steps = _steps()
+    # Only the first two steps finished before the "kill".
+    Pipeline(steps[:2], tmp_path).run()
+    p = Pipeline(steps, tmp_path)
+    assert p.pending() == ["sum"]
+    p.run()
+    assert _calls(tmp_path)[-1] == "sum" and len(_calls(tmp_path)) == 3
+
+
+def test_a_failing_step_stops_the_run_and_keeps_finished_steps(tmp_path):
+    steps = _steps() + [Step("bad", "pipeline_steps:fail", {}, deps=("sum",))]
+    with pytest.raises(StepFailed, match="bad.*fails on purpose"):
+        Pipeline(steps, tmp_path).run()
+    assert Pipeline(steps, tmp_path).pending() == ["bad"]
+    assert not (tmp_path / "steps" / "bad.json").exists()
+
+
+def test_two_jobs_run_in_parallel_processes(tmp_path):
+    records = Pipeline(_steps(3, 4), tmp_path).run(jobs=2)
+    assert records["sum"]["outputs"] == {"sum": 7}
+
+
+def test_the_paper_graph_has_every_run_evaluated_and_verified():
+    ids = [s.id for s in build_steps(PAPER)]
+    for m in ("e2e", "tol", "ft"):
+        for seed in (0, 1, 2):
+            for kind in ("train", "evaluate", "verify"):
+                assert f"{kind}/{m}-s{seed}" in ids
+    assert ids[-1] == "report"
+    # The quick profile is the same graph at a smaller scale.
+    assert [s.id for s in build_steps(QUICK)] == ids
+
+
+def test_reproduce_all_refuses_bad_input(tmp_path, capsys):
+    assert main(["reproduce-all", "--profile", "huge", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown profile 'huge'" in capsys.readouterr().err
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "manifest.json").write_text(json.dumps({"profile": {"name": "paper"}}))
+    assert main(["reproduce-all", "--profile", "quick", "--out", str(other)]) == 2
+    assert "holds results of profile 'paper'" in capsys.readouterr().err
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    (stray / "notes.txt").write_text("mine")
+    assert main(["reproduce-all", "--profile", "quick", "--out", str(stray)]) == 2
