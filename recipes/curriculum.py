@@ -1,0 +1,133 @@
+"""Curricula as data: a list of stages (room, budget of steps, hidden layers to freeze).
+
+E2E, ToL and FT are recipes/curricula/{e2e,tol,ft}.toml; a user writes a fourth
+in the same format and passes its path. File format:
+
+    name = "mine"
+    [[stages]]
+    room = "baseEnv"      # a shipped room name or a room .toml path
+    steps = 1_002_000     # budget at the paper profile; a multiple of frames_per_batch
+    freeze = []           # 0-based hidden layers frozen during this stage
+
+A profile scales every budget: `paper` keeps the file's numbers (they must be
+whole batches), `quick` takes 1/100 of them rounded to the nearest whole batch
+(at least one), so that all methods x 3 seeds train in a few minutes.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from safenav.room import RoomFileError, get_room
+
+CURRICULA_DIR = Path(__file__).parent / "curricula"
+METHODS = ("e2e", "tol", "ft")
+PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
+"""Budget scale per profile."""
+
+
+class CurriculumError(ValueError):
+    """A curriculum that cannot be trained; the message names the file and the stage."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a curriculum."""
+
+    room: str
+    """Room name (or room file path) trained on during the stage."""
+    steps: int
+    """Environment steps spent in the stage (a multiple of frames_per_batch)."""
+    freeze: tuple[int, ...]
+    """0-based hidden layers whose weights stay constant during the stage."""
+
+
+@dataclass(frozen=True)
+class Curriculum:
+    """A training method: its stages, resolved for one profile and batch size."""
+
+    name: str
+    """Method name, e.g. "tol"."""
+    stages: tuple[Stage, ...]
+    """The stages, in training order."""
+    source: str
+    """The file it was read from."""
+
+    @property
+    def total_steps(self) -> int:
+        return sum(s.steps for s in self.stages)
+
+    def stage_bounds(self) -> list[tuple[int, int]]:
+        """(first step, end step) of every stage in the run's global step count."""
+        bounds, start = [], 0
+        for s in self.stages:
+            bounds.append((start, start + s.steps))
+            start += s.steps
+        return bounds
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "stages": [{"room": s.room, "steps": s.steps, "freeze": list(s.freeze)}
+                                              for s in self.stages]}
+
+
+def curriculum_path(method_or_path: str) -> Path:
+    """The file of a shipped method ("e2e", "tol", "ft") or a user's .toml path."""
+    if method_or_path in METHODS:
+        return CURRICULA_DIR / f"{method_or_path}.toml"
+    p = Path(method_or_path)
+    if p.suffix == ".toml":
+        return p
+    raise CurriculumError(f"unknown method {method_or_path!r}; known methods: {list(METHODS)} "
+                          "(or a curriculum .toml file)")
+
+
+def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int, n_hidden: int) -> Curriculum:
+    """Read, scale and check a curriculum; every error names the file and the stage."""
+    if profile not in PROFILES:
+        raise CurriculumError(f"unknown profile {profile!r}; known profiles: {list(PROFILES)}")
+    path = curriculum_path(method_or_path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CurriculumError(f"{path}: curriculum file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise CurriculumError(f"{path}: not valid TOML: {e}") from None
+    stages_raw = raw.get("stages")
+    if not isinstance(stages_raw, list) or not stages_raw:
+        raise CurriculumError(f"{path}: needs at least one [[stages]] table")
+    stages = []
+    for i, s in enumerate(stages_raw):
+        where = f"{path}: stage {i}"
+        unknown = set(s) - {"room", "steps", "freeze"}
+        if unknown:
+            raise CurriculumError(f"{where}: unknown field(s) {sorted(unknown)}; expected room, steps, freeze")
+        room, steps, frz = s.get("room"), s.get("steps"), s.get("freeze", [])
+        if not isinstance(room, str):
+            raise CurriculumError(f"{where}: 'room' must be a room name")
+        try:
+            get_room(room)
+        except RoomFileError as e:
+            raise CurriculumError(f"{where}: {e}") from None
+        if not isinstance(steps, int) or isinstance(steps, bool) or steps <= 0:
+            raise CurriculumError(f"{where} ({room}): 'steps' must be a positive integer, got {steps!r}")
+        if not isinstance(frz, list) or not all(isinstance(k, int) and not isinstance(k, bool) for k in frz):
+            raise CurriculumError(f"{where} ({room}): 'freeze' must be a list of hidden-layer indices")
+        bad = [k for k in frz if not 0 <= k < n_hidden]
+        if bad:
+            raise CurriculumError(f"{where} ({room}): freeze {bad} out of range; the network has "
+                                  f"{n_hidden} hidden layers (0..{n_hidden - 1})")
+        stages.append(Stage(room, _scale(steps, profile, frames_per_batch, where, room), tuple(sorted(set(frz)))))
+    return Curriculum(str(raw.get("name", path.stem)), tuple(stages), str(path))
+
+
+def _scale(steps: int, profile: str, frames_per_batch: int, where: str, room: str) -> int:
+    if profile == "paper":
+        if steps % frames_per_batch:
+            lo = steps // frames_per_batch * frames_per_batch
+            raise CurriculumError(
+                f"{where} ({room}): budget {steps} is not a multiple of frames_per_batch={frames_per_batch} "
+                f"(nearest: {lo} or {lo + frames_per_batch})")
+        return steps
+    return max(1, round(steps * PROFILES[profile] / frames_per_batch)) * frames_per_batch

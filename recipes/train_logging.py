@@ -1,0 +1,166 @@
+"""What a training run reports: episode statistics, metrics.csv, wandb (when installed), a progress bar.
+
+CSV is always written (one row per PPO batch). wandb is used only when it can
+be imported and is not disabled (WANDB_MODE=disabled or WANDB_DISABLED=true);
+it runs offline unless the user's WANDB_MODE says otherwise.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import sys
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CSV_FIELDS = ("step", "stage", "room", "episodes", "rolling_success", "rolling_collision", "rolling_timeout",
+              "rolling_return", "overall_success", "overall_collision", "overall_timeout",
+              "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl", "clip_fraction",
+              "steps_per_s", "collect_s", "update_s")
+WINDOW = 100  # episodes in the rolling rates (the issue's "last 100 episodes")
+
+
+class EpisodeStats:
+    """Rolling (last 100 episodes, per stage) and overall outcome rates, from collector batches."""
+
+    def __init__(self, num_envs: int):
+        self.running = np.zeros(num_envs)  # return of each slot's episode so far
+        self.window: deque = deque(maxlen=WINDOW)  # (outcome, return); outcome 1 success, 2 collision, 3 timeout
+        self.totals = np.zeros(4, np.int64)  # episodes, successes, collisions, timeouts (whole run)
+
+    def new_stage(self, num_envs: int) -> None:
+        self.running = np.zeros(num_envs)
+        self.window.clear()
+
+    def update(self, data) -> None:
+        """Fold one [N, T] batch in, time step by time step."""
+        reward = data["next", "reward"].reshape(data.shape).numpy().astype(np.float64)
+        done = data["next", "done"].reshape(data.shape).numpy()
+        success = data["next", "success"].reshape(data.shape).numpy()
+        collision = data["next", "collision"].reshape(data.shape).numpy()
+        for t in range(data.shape[1]):
+            self.running += reward[:, t]
+            for k in np.flatnonzero(done[:, t]):
+                outcome = 1 if success[k, t] else 2 if collision[k, t] else 3
+                self.window.append((outcome, float(self.running[k])))
+                self.totals[0] += 1
+                self.totals[outcome] += 1
+                self.running[k] = 0.0
+
+    def rates(self) -> dict[str, float]:
+        n = len(self.window)
+        out = np.array([o for o, _ in self.window])
+        tot = max(int(self.totals[0]), 1)
+        nan = float("nan")
+        return {
+            "episodes": int(self.totals[0]),
+            "rolling_success": float(np.mean(out == 1)) if n else nan,
+            "rolling_collision": float(np.mean(out == 2)) if n else nan,
+            "rolling_timeout": float(np.mean(out == 3)) if n else nan,
+            "rolling_return": float(np.mean([r for _, r in self.window])) if n else nan,
+            "overall_success": float(self.totals[1] / tot), "overall_collision": float(self.totals[2] / tot),
+            "overall_timeout": float(self.totals[3] / tot),
+        }
+
+    def state_dict(self) -> dict:
+        return {"running": self.running.copy(), "window": list(self.window), "totals": self.totals.copy()}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.running = np.array(s["running"], np.float64)
+        self.window = deque(s["window"], maxlen=WINDOW)
+        self.totals = np.array(s["totals"], np.int64)
+
+
+class RunLog:
+    """metrics.csv plus, when available, a wandb run; `resume_step` drops rows logged after a checkpoint."""
+
+    def __init__(self, out: Path, config: dict[str, Any], *, resume_step: int | None, quiet: bool):
+        self.path = Path(out) / "metrics.csv"
+        if resume_step is not None and self.path.exists():
+            _truncate(self.path, resume_step)
+        else:
+            with open(self.path, "w", newline="") as f:
+                csv.writer(f).writerow(CSV_FIELDS)
+        self.wandb = _start_wandb(Path(out), config, quiet)
+
+    def log(self, row: dict[str, Any]) -> None:
+        with open(self.path, "a", newline="") as f:
+            csv.writer(f).writerow([_fmt(row.get(k, "")) for k in CSV_FIELDS])
+        if self.wandb is not None:
+            self.wandb.config.update({"stage": row["stage"], "room": row["room"]}, allow_val_change=True)
+            self.wandb.log({k: v for k, v in row.items() if k != "room"}, step=int(row["step"]))
+
+    def close(self) -> None:
+        if self.wandb is not None:
+            self.wandb.finish()
+
+
+def progress_bar(total: int, initial: int, quiet: bool):
+    """tqdm with steps/s and time left; off when quiet or when stderr is not a terminal."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True,
+                disable=quiet or not sys.stderr.isatty(), smoothing=0.1)
+
+
+def _start_wandb(out: Path, config: dict[str, Any], quiet: bool):
+    mode = os.environ.get("WANDB_MODE", "offline")
+    if mode == "disabled" or os.environ.get("WANDB_DISABLED", "").lower() in ("1", "true", "yes"):
+        return None
+    try:
+        import wandb
+    except ImportError:
+        return None
+    method = re.sub(r"[^A-Za-z0-9_-]", "_", config["curriculum"]["name"])  # a user file's name may hold anything
+    return wandb.init(project=os.environ.get("WANDB_PROJECT", "safenav-curriculum"), mode=mode,
+                      group=method, name=f"{method}-seed{config['seed']}",
+                      id=f"{method}-s{config['seed']}-{config['config_hash'][:8]}", resume="allow",
+                      config={**config, "method": method}, dir=str(out), job_type="train",
+                      settings=wandb.Settings(silent=quiet))
+
+
+def _truncate(path: Path, step: int) -> None:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= step]
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return v
+
+
+def plot_metrics(runs: dict[str, str | Path], out: str | Path, *, key: str = "rolling_success") -> None:
+    """Plot `key` (default rolling success) against steps for each run's metrics.csv; stage changes dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .atomic import atomic_path
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    for label, path in runs.items():
+        with open(path, newline="") as f:
+            rows = [r for r in csv.DictReader(f) if r[key] not in ("", "nan")]
+        steps = [int(r["step"]) / 1e6 for r in rows]
+        ax.plot(steps, [float(r[key]) for r in rows], label=label, lw=1.2)
+        for a, b in zip(rows, rows[1:], strict=False):
+            if a["stage"] != b["stage"]:
+                ax.axvline(int(b["step"]) / 1e6, color="0.7", ls="--", lw=0.8)
+    ax.axhline(0.8, color="0.5", ls=":", lw=0.8)
+    ax.set_xlabel("environment steps (M)")
+    ax.set_ylabel(key.replace("_", " ") + " (last 100 episodes)")
+    ax.set_ylim(0, 1)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format=Path(out).suffix.lstrip(".") or "png", dpi=120)
+    plt.close(fig)

@@ -1,0 +1,204 @@
+"""PPO building blocks for `train.py`: models, loss, optimizer, buffer, resumable env, one update.
+
+TorchRL sota-implementations style: the script stays thin and reads top to bottom,
+the pieces live here. Everything is on the CPU and single-threaded (see
+docs/fidelity.md: bit-identical results need a fixed thread count).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.data import (
+    Categorical,
+    Composite,
+    LazyTensorStorage,
+    SamplerWithoutReplacement,
+    TensorDictReplayBuffer,
+)
+from torchrl.envs import ExplorationType
+from torchrl.modules import ProbabilisticActor, ValueOperator
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from safenav.torchrl_env import SafeNavBatchEnv
+
+from .policy import hidden_linear, mlp
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (a NaN loss, a checkpoint that does not fit the run)."""
+
+
+# -- environment -------------------------------------------------------------
+
+_WORLD_ARRAYS = ("pose", "goal", "start", "steps", "path_length", "shortest_path",
+                 "goal_distance", "outcome", "needs_reset")
+
+
+class ResumableEnv(SafeNavBatchEnv):
+    """`SafeNavBatchEnv` whose in-flight episodes can be saved and put back bit for bit.
+
+    The collector resets all slots once when it starts; after `restore_on_next_reset`
+    that first full reset puts the saved episodes back instead of drawing new ones,
+    so a resumed run continues the very episodes the interrupted one was in.
+    """
+
+    _pending: dict | None = None
+
+    def episode_state(self) -> dict:
+        """Everything that decides the future of the running episodes, as plain arrays."""
+        w = self.world
+        robots = []
+        for slot in w.scene.slots:
+            robots.append({
+                "qpos": np.array(slot.robot.get_qpos()), "qvel": np.array(slot.robot.get_qvel()),
+                "drive": np.array([np.ravel(j.get_drive_velocity_target())[0] for j in slot.joints], np.float64),
+            })
+        return {"arrays": {k: np.copy(getattr(w, k)) for k in _WORLD_ARRAYS}, "robots": robots,
+                "rng": self.rng_state()}
+
+    def restore_on_next_reset(self, state: dict) -> None:
+        self._pending = state
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if self._pending is None or (mask is not None and not bool(mask.all())):
+            return super()._reset(tensordict, **kwargs)
+        state, self._pending = self._pending, None
+        w = self.world
+        if len(state["robots"]) != w.n:
+            raise TrainingError(f"checkpoint holds {len(state['robots'])} env slots, this run has {w.n}")
+        for k, v in state["arrays"].items():
+            setattr(w, k, np.copy(v))
+        for slot, r in zip(w.scene.slots, state["robots"], strict=True):
+            slot.robot.set_qpos(r["qpos"].astype(np.float32))
+            slot.robot.set_qvel(r["qvel"].astype(np.float32))
+            for j, t in zip(slot.joints, r["drive"], strict=True):
+                j.set_drive_velocity_target(float(t))
+        self.set_rng_state(state["rng"])
+        return self._output(w.observe(), reward=None)
+
+
+# -- models ------------------------------------------------------------------
+
+def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
+                ) -> tuple[nn.Sequential, nn.Sequential, ProbabilisticActor, ValueOperator]:
+    """The paper's actor (logits, softmax policy) and a separate critic of the same shape."""
+    actor_net = mlp(obs_size, hidden, n_actions)
+    critic_net = mlp(obs_size, hidden, 1)
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=["observation"], out_keys=["logits"]),
+        in_keys=["logits"], spec=Composite(action=Categorical(n_actions, dtype=torch.int64)),
+        distribution_class=torch.distributions.Categorical, return_log_prob=True, default_interaction_type=ExplorationType.RANDOM,
+    )
+    critic = ValueOperator(critic_net, in_keys=["observation"])
+    return actor_net, critic_net, actor, critic
+
+
+def make_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg) -> tuple[GAE, ClipPPOLoss]:
+    adv = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+    loss = ClipPPOLoss(
+        actor_network=actor, critic_network=critic, clip_epsilon=cfg.clip,
+        entropy_coeff=cfg.entropy_coef, critic_coeff=cfg.value_coef,
+        loss_critic_type="l2", normalize_advantage=True,
+    )
+    return adv, loss
+
+
+def make_buffer(frames_per_batch: int, minibatch: int) -> TensorDictReplayBuffer:
+    """One batch, sampled in minibatches without replacement (one pass = one epoch)."""
+    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
+                                  sampler=SamplerWithoutReplacement(), batch_size=minibatch)
+
+
+def freeze(net: nn.Sequential, layers: tuple[int, ...]) -> list[nn.Parameter]:
+    """Mark hidden `layers` of `net` frozen; return the parameters left trainable."""
+    frozen = set()
+    for k in layers:
+        lin = hidden_linear(net, k)
+        for p in lin.parameters():
+            p.requires_grad_(False)
+            frozen.add(id(p))
+    for p in net.parameters():
+        if id(p) not in frozen:
+            p.requires_grad_(True)
+    return [p for p in net.parameters() if id(p) not in frozen]
+
+
+def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: tuple[int, ...],
+                   cfg) -> torch.optim.Adam:
+    """Adam over the trainable parameters only, rebuilt per stage.
+
+    Frozen parameters are not in the optimizer at all: Adam's moments would
+    otherwise keep moving them after their gradient stops.
+    """
+    actor_params = freeze(actor_net, frozen)
+    critic_params = freeze(critic_net, frozen if cfg.freeze_critic else ())
+    return torch.optim.Adam([{"params": actor_params, "lr": cfg.lr},
+                             {"params": critic_params, "lr": cfg.critic_lr}], lr=cfg.lr)
+
+
+# -- one PPO update ----------------------------------------------------------
+
+LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
+
+
+def ppo_update(data: TensorDictBase, adv: GAE, loss_module: ClipPPOLoss, optim: torch.optim.Optimizer,
+               buffer: TensorDictReplayBuffer, cfg) -> dict[str, float]:
+    """`cfg.epochs` passes over one batch; the mean losses, KL and clip fraction."""
+    scale = cfg.reward_scale
+    if scale != 1.0:  # learner-side only: the task's rewards are unchanged
+        data.set(("next", "reward"), data.get(("next", "reward")) * scale)
+    with torch.no_grad():
+        data = adv(data)  # once per batch (CleanRL); the advantages are then normalised per minibatch
+    # Only what the loss reads goes into the buffer: sampling copies every key.
+    buffer.empty()
+    buffer.extend(data.select("observation", "action", "action_log_prob", "advantage", "value_target",
+                              "state_value").reshape(-1))
+    params = [p for g in optim.param_groups for p in g["params"]]
+    logged = (*LOSS_KEYS, "kl_approx", "clip_fraction", "entropy")
+    sums = torch.zeros(len(logged))
+    n = 0
+    for _ in range(cfg.epochs):
+        for batch in buffer:
+            out = loss_module(batch)
+            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            if not torch.isfinite(total):
+                bad = [k for k in LOSS_KEYS if not torch.isfinite(out[k])]
+                raise TrainingError(f"non-finite loss ({', '.join(bad) or 'total'}); stopping before the "
+                                    "optimizer step, earlier checkpoints are untouched")
+            optim.zero_grad(set_to_none=True)
+            total.backward()
+            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            optim.step()
+            sums += torch.stack([out[k].detach().float().mean() for k in logged])
+            n += 1
+    sums = (sums / n).tolist()
+    return {k.replace("kl_approx", "kl"): v for k, v in zip(logged, sums, strict=True)}
+
+
+# -- evaluation --------------------------------------------------------------
+
+@torch.no_grad()
+def rollout_return(actor_net: nn.Module, room: str, preset: str, *, num_envs: int = 16, steps: int = 300,
+                   seed: int = 1234) -> float:
+    """Mean reward per step of `actor_net` (sampled actions) on a fixed seeded rollout.
+
+    Seeds both the spawns and the action sampling, so two calls on the same
+    weights give the same number; used to check that training improves a policy.
+    """
+    env = SafeNavBatchEnv(room, num_envs, preset=preset, seed=seed, shortest_paths=False)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    total = 0.0
+    for _ in range(steps):
+        logits = actor_net(td["observation"])
+        action = torch.multinomial(torch.softmax(logits, -1), 1, generator=gen).squeeze(-1)
+        out, td = env.step_and_maybe_reset(td.set("action", action))
+        total += float(out["next", "reward"].sum())
+    return total / (num_envs * steps)
+
