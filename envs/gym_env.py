@@ -11,7 +11,7 @@ import numpy as np
 from .preset import Preset, get_preset
 from .room import RoomSpec, get_room
 from .spawn import Spawn
-from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, NavWorld
+from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
 
 
 class SafeNavEnv(gym.Env):
@@ -60,7 +60,7 @@ class SafeNavEnv(gym.Env):
         return {
             "success": bool(w.outcome[0] == OUTCOME_SUCCESS),
             "collision": bool(w.outcome[0] == OUTCOME_COLLISION),
-            "truncated": bool(w.steps[0] >= self.preset.max_steps and w.outcome[0] not in (1, 2)),
+            "truncated": bool(w.outcome[0] == OUTCOME_TIMEOUT),
             "path_length": float(w.path_length[0]),
             "shortest_path": float(w.shortest_path[0]),
             "goal_distance": float(w.goal_distance[0]),

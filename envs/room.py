@@ -157,19 +157,6 @@ class RoomSpec:
         return not self._blocked_prepared.intersects(box(x - gx / 2, y - gy / 2, x + gx / 2, y + gy / 2))
 
     @cached_property
-    def spawn_cells(self) -> np.ndarray:
-        """Grid cells (k, 2) where the robot fits at every heading (a circle test)."""
-        lo, hi = self.spawn_grid
-        r = math.hypot(ROBOT_WIDTH, ROBOT_LENGTH) / 2
-        cells = [
-            (x, y)
-            for x in range(lo, hi + 1)
-            for y in range(lo, hi + 1)
-            if not self._blocked_prepared.intersects(Point(x, y).buffer(r, quad_segs=16))
-        ]
-        return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
-
-    @cached_property
     def candidate_cells(self) -> np.ndarray:
         """Grid cells where the robot fits at some heading (tested exactly on draw)."""
         lo, hi = self.spawn_grid

@@ -19,7 +19,7 @@ from torchrl.envs import EnvBase
 
 from .preset import Preset, get_preset
 from .room import RoomSpec, get_room
-from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, NavWorld
+from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
 
 
 class SafeNavBatchEnv(EnvBase):
@@ -86,7 +86,7 @@ class SafeNavBatchEnv(EnvBase):
     def _output(self, obs: np.ndarray, reward) -> TensorDict:
         w, n = self.world, self.world.n
         terminated = torch.from_numpy((w.outcome == OUTCOME_SUCCESS) | (w.outcome == OUTCOME_COLLISION))
-        truncated = torch.from_numpy(w.outcome == 3)
+        truncated = torch.from_numpy(w.outcome == OUTCOME_TIMEOUT)
         out = {
             "observation": torch.from_numpy(np.array(obs)),  # a copy: the world reuses its buffer
             "terminated": terminated.view(n, 1),
