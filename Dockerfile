@@ -10,6 +10,7 @@ FROM ${BASE_IMAGE}
 
 ARG TORCH_WHEELS=docker/wheels
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
+ARG CODE_VERSION=unknown
 
 RUN if ! command -v python3 >/dev/null; then \
         apt-get update && apt-get install -y --no-install-recommends python3 python3-venv python3-pip ca-certificates \
@@ -17,18 +18,20 @@ RUN if ! command -v python3 >/dev/null; then \
     fi
 ENV VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH \
     PYTHONWARNINGS=ignore::UserWarning:sapien._vulkan_tricks \
-    WANDB_MODE=offline PIP_DISABLE_PIP_VERSION_CHECK=1
+    WANDB_MODE=offline PIP_DISABLE_PIP_VERSION_CHECK=1 ARTIFACT_CODE_VERSION=${CODE_VERSION}
 RUN python3 -m venv /opt/venv
 
 WORKDIR /artifact
 COPY ${TORCH_WHEELS}/ /tmp/wheels/
-RUN pip install --no-cache-dir --find-links /tmp/wheels --extra-index-url ${TORCH_INDEX} torch==2.13.0 \
+RUN pip install --no-cache-dir --find-links /tmp/wheels ${TORCH_INDEX:+--extra-index-url "$TORCH_INDEX"} torch==2.13.0 \
     && rm -rf /tmp/wheels
 COPY pyproject.toml constraints.txt README.md ./
 COPY envs ./envs
 COPY recipes ./recipes
 COPY artifact ./artifact
-RUN pip install --no-cache-dir -c constraints.txt .
+COPY docs ./docs
+# Editable, so the report finds docs/ beside the code, as in a checkout.
+RUN pip install --no-cache-dir -c constraints.txt -e .
 
 VOLUME ["/artifact/results"]
 ENTRYPOINT ["artifact"]
