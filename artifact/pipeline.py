@@ -17,6 +17,7 @@ import json
 import os
 import platform
 import subprocess
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -224,8 +225,12 @@ class _RayPool:
             raise RuntimeError("--executor ray needs Ray: pip install 'safenav-artifact[ray]'") from None
         self.ray = ray
         if not ray.is_initialized():
-            ray.init(address=os.environ.get("RAY_ADDRESS"), num_cpus=None if os.environ.get("RAY_ADDRESS") else jobs,
-                     include_dashboard=False, log_to_driver=False)
+            address = os.environ.get("RAY_ADDRESS")
+            # A local instance's workers see this process's import path (step modules included);
+            # on a cluster the artifact is installed on every node.
+            env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+            ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
+                     log_to_driver=False, runtime_env=env)
         self.remote = ray.remote(num_cpus=1)(run_step)
         self.local = _LocalPool(1)
 

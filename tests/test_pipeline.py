@@ -84,3 +84,16 @@ def test_reproduce_all_refuses_bad_input(tmp_path, capsys):
     stray.mkdir()
     (stray / "notes.txt").write_text("mine")
     assert main(["reproduce-all", "--profile", "quick", "--out", str(stray)]) == 2
+
+
+def test_the_ray_executor_runs_remote_steps_on_a_local_instance(tmp_path):
+    ray = pytest.importorskip("ray")
+    steps = [Step("n/a", "pipeline_steps:make_number", {"value": 5}, kind="remote"),
+             Step("n/b", "pipeline_steps:make_number", {"value": 6}, kind="remote"),
+             Step("sum", "pipeline_steps:add_numbers", {"values": [5, 6]}, deps=("n/a", "n/b"))]
+    try:
+        records = Pipeline(steps, tmp_path).run(jobs=2, executor="ray")
+    finally:
+        ray.shutdown()
+    assert records["sum"]["outputs"] == {"sum": 11}
+    assert sorted(_calls(tmp_path)) == ["number:5", "number:6", "sum"]
