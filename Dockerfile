@@ -1,7 +1,7 @@
 # The artifact as an image whose entry point is the `artifact` command:
 #   docker build -t artifact .
 #   docker run --rm -v "$PWD/results:/artifact/results" artifact reproduce-all --profile quick
-# BASE_IMAGE is any Debian-like image; python3 is installed if it lacks one.
+# BASE_IMAGE is any Debian-like image with Python 3.11 (installed when it has none).
 # TORCH_WHEELS: a folder in the build context holding the torch CPU wheel, for
 # builds without access to download.pytorch.org (pip otherwise takes the CPU
 # build from the PyTorch CPU index).
@@ -12,10 +12,14 @@ ARG TORCH_WHEELS=docker/wheels
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 ARG CODE_VERSION=unknown
 
-RUN if ! command -v python3 >/dev/null; then \
-        apt-get update && apt-get install -y --no-install-recommends python3 python3-venv python3-pip ca-certificates \
-        && rm -rf /var/lib/apt/lists/*; \
-    fi
+# SAPIEN's library links libX11 even when nothing is rendered.
+RUN apt-get update && apt-get install -y --no-install-recommends libx11-6 libgomp1 ca-certificates \
+        $(command -v python3 >/dev/null || echo python3 python3-venv python3-pip) \
+    && rm -rf /var/lib/apt/lists/*
+# docker/certs/: extra CA certificates for networks that re-sign TLS (empty by default).
+COPY docker/certs/ /etc/artifact-certs/
+RUN if [ -s /etc/artifact-certs/ca-certificates.crt ]; then \
+        printf '[global]\ncert = /etc/artifact-certs/ca-certificates.crt\n' > /etc/pip.conf; fi
 ENV VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH \
     PYTHONWARNINGS=ignore::UserWarning:sapien._vulkan_tricks \
     WANDB_MODE=offline PIP_DISABLE_PIP_VERSION_CHECK=1 ARTIFACT_CODE_VERSION=${CODE_VERSION}

@@ -25,6 +25,10 @@ if ! docker image inspect local/debian:bookworm >/dev/null 2>&1; then
     rm -rf "$rootfs"
 fi
 
+# This machine's CA bundle (its network re-signs TLS), for pip inside the build.
+mkdir -p docker/certs
+[ -f /etc/ssl/certs/ca-certificates.crt ] && cp /etc/ssl/certs/ca-certificates.crt docker/certs/
+
 # The torch CPU wheel from this machine's disk, if there is one (else the image fetches it).
 mkdir -p docker/wheels
 for w in /opt/wheels/torch-2.13.0+cpu-*.whl; do [ -f "$w" ] && cp -n "$w" docker/wheels/; done
