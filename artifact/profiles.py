@@ -31,8 +31,8 @@ class Profile:
     """Half-width of the violation-rate estimate's confidence interval."""
     verify_confidence: float
     """Confidence level of that interval."""
-    bracket_seconds: float
-    """Time budget per property for the certified bracket (branch and bound)."""
+    bracket_boxes: int
+    """Sub-boxes bounded per property for the certified bracket (a box budget keeps results bit-identical)."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -43,13 +43,13 @@ _TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envT
 PAPER = Profile(
     name="paper", train_profile="paper", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
     eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best",
-    verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_seconds=2.0,
+    verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_boxes=8192,
 )
 
 QUICK = Profile(
     name="quick", train_profile="quick", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
     eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
-    verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_seconds=0.5,
+    verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_boxes=2048,
 )
 
 PROFILES = {p.name: p for p in (PAPER, QUICK)}

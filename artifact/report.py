@@ -278,7 +278,7 @@ def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims) -> Non
               "The statistical estimate samples the property's input box uniformly (Clopper-Pearson interval "
               f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} %); "
               "the bracket [lower, upper] is sound (CROWN bounds with branch and bound, "
-              f"{profile['bracket_seconds']} s a property). The paper's numbers came from ProVe's semi-formal "
+              f"{profile['bracket_boxes']} sub-boxes a property). The paper's numbers came from ProVe's semi-formal "
               "mode, which is not sound.", "",
               "## Figures", "", "![training](figures/training.png)", "", "![testing](figures/testing.png)", ""]
     if wall:

@@ -9,6 +9,7 @@ that the pipeline stores in the step's record.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,7 @@ def build_steps(profile: Profile) -> list[Step]:
             }, deps=(f"train/{name}",), kind="remote"))
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
-                "confidence": profile.verify_confidence, "bracket_seconds": profile.bracket_seconds,
+                "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
                 "estimate_seed": 0,
             }, deps=(f"train/{name}",), kind="remote"))
     every = tuple(s.id for s in steps)
@@ -115,7 +116,7 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
         estimates = violation_rates(net, list(props), EstimateConfig(
             half_width=config["half_width"], confidence=config["confidence"], seed=config["estimate_seed"]))
         for prop, est in zip(props, estimates, strict=True):
-            br = certified_bracket(net, prop, BracketConfig(time_budget=config["bracket_seconds"]))
+            br = certified_bracket(net, prop, BracketConfig(time_budget=math.inf, max_boxes=config["bracket_boxes"]))
             rows.append({"model": path.name, "step": meta.get("step"), "property": prop.name,
                          "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
                          "samples": est.samples, "bracket_lower": br.lower, "bracket_upper": br.upper,

@@ -383,3 +383,19 @@ def test_general_vnnlib_region_is_bracketed_and_estimated():
     br = V.certified_bracket(net, prob, V.BracketConfig(time_budget=2.0))
     assert br.lower <= est.high and est.low <= br.upper
     assert br.upper - br.lower < 0.05
+
+
+def test_a_box_budget_gives_the_same_bracket_twice():
+    import torch
+
+    from safenav.preset import PAPER
+    from safenav_recipes.policy import mlp
+    from safenav_recipes.verification import BracketConfig, certified_bracket, compile_properties, from_torch
+
+    torch.manual_seed(3)
+    net = from_torch(mlp(53, (64, 64, 64), 6))
+    prop = compile_properties(PAPER)[0]
+    cfg = BracketConfig(time_budget=float("inf"), max_boxes=3000)
+    a, b = certified_bracket(net, prop, cfg), certified_bracket(net, prop, cfg)
+    assert (a.lower, a.upper, a.boxes) == (b.lower, b.upper, b.boxes)
+    assert 3000 <= a.boxes < 3000 + cfg.batch

@@ -35,6 +35,8 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--half-width", type=float, default=0.001, help="estimate half-width (default 0.001 = +-0.1 %%)")
     p.add_argument("--confidence", type=float, default=0.99, help="confidence level of the estimate interval")
     p.add_argument("--time-budget", type=float, default=10.0, help="seconds per property for bracket and prove")
+    p.add_argument("--max-boxes", type=int, default=None,
+                   help="sub-boxes per property for the bracket: a budget that gives the same bracket on any machine")
     p.add_argument("--bound-method", default="crown", help="bracket bounds: interval, crown-ibp or crown")
     p.add_argument("--prove-estimator", default="sample", help="ProVe mode bounds: sample (semi-formal) or interval")
     p.add_argument("--seed", type=int, default=0, help="seed of the estimate and ProVe samples")
@@ -115,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             if est is not None:
                 row["estimate"] = asdict(est)
             if "bracket" in modes:
-                cfg = V.BracketConfig(time_budget=args.time_budget, method=args.bound_method)
+                cfg = V.BracketConfig(time_budget=args.time_budget, max_boxes=args.max_boxes, method=args.bound_method)
                 row["bracket"] = asdict(V.certified_bracket(net, p, cfg))
             if "prove" in modes:
                 cfg = V.ProveConfig(estimator=args.prove_estimator, time_budget=args.time_budget, seed=args.seed)
@@ -130,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         "network": net.describe(),
         "preset": None if args.property else args.preset,
         "modes": modes,
-        "config": {"threads": args.threads, "half_width": args.half_width, "confidence": args.confidence, "time_budget": args.time_budget,
+        "config": {"threads": args.threads, "half_width": args.half_width, "confidence": args.confidence, "time_budget": args.time_budget, "max_boxes": args.max_boxes,
                    "bound_method": args.bound_method, "prove_estimator": args.prove_estimator, "seed": args.seed},
         "properties": rows,
     }

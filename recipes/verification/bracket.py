@@ -28,6 +28,9 @@ class BracketConfig:
 
     time_budget: float = 10.0
     """Seconds after which the search stops and reports what it proved (anytime)."""
+    max_boxes: int | None = None
+    """Stop after bounding this many sub-boxes: a budget that, unlike seconds, gives the same bracket on any
+    machine (None = time budget only)."""
     method: str = "crown"
     """Bound method: "interval", "crown-ibp" or "crown" (see bounds.py)."""
     batch: int = 1024
@@ -91,7 +94,8 @@ def certified_bracket(net: Network, problem: Problem, config: BracketConfig = Br
                   torch.zeros(1, dtype=torch.int64)))
     n_open, boxes, safe_vol, viol_vol, dropped = 1, 0, 0.0, 0.0, 0
     kept: dict[str, list] = {"safe": [], "violated": []}
-    while queue and time.perf_counter() - t0 < config.time_budget and n_open <= config.max_open:
+    while (queue and time.perf_counter() - t0 < config.time_budget and n_open <= config.max_open
+           and (config.max_boxes is None or boxes < config.max_boxes)):
         lo, hi, depth = queue.popleft()
         if lo.shape[0] > config.batch:
             b = config.batch
