@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import math
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -197,10 +198,42 @@ def write_report(out: Path, profile: dict) -> dict[str, Any]:
     _save_figure(fig, figures, "testing")
 
     claims = _claims(methods, rooms, coll, curves, runs, ver)
-    _write_markdown(out, profile, t1, t2, t2_methods, claims)
+    findings = _findings(methods, rooms, dev, curves, runs, t2)
+    _write_markdown(out, profile, t1, t2, t2_methods, claims, findings)
     return {"tables": sorted(str(p.relative_to(out)) for p in tables.iterdir() if not p.name.startswith(".")),
             "figures": sorted(str(p.relative_to(out)) for p in figures.iterdir() if not p.name.startswith(".")),
             "claims": claims}
+
+
+def _findings(methods, rooms, dev, curves, runs, t2) -> list[str]:
+    """Plain statements of what the numbers show, beyond the paper's claims."""
+    out = []
+    first = []
+    for m, _, run in runs:
+        c = curves[run]
+        last_stage = c["stage"] == c["stage"].max()
+        hit = np.flatnonzero(last_stage & (c["rolling_success"] >= E2E_TRAINING_SUCCESS))
+        if m == "e2e" and len(hit):
+            first.append(c["step"][hit[0]] / 1e6)
+    if first:
+        out.append(f"E2E first passes {100 * E2E_TRAINING_SUCCESS:.0f} % rolling training success in finalEnv at "
+                   f"{np.median(first):.2f}M steps (median over seeds; runs: {', '.join(f'{x:.2f}M' for x in first)}); "
+                   "the paper reports about 6M.")
+    unseen = [r for r in rooms if r != "finalEnv"]
+    devs = {m: float(np.nanmean([np.nanmean(dev[m][r]) for r in unseen])) for m in methods}
+    out.append("Mean path deviation (travelled / shortest) in the unseen rooms: "
+               + ", ".join(f"{METHOD_NAMES[m]} {v:.3f}" for m, v in devs.items())
+               + " (the paper: ToL takes longer but safer paths, FT slightly more direct ones).")
+    widths = [t2[m][p]["bracket_upper"] - t2[m][p]["bracket_lower"] for m in methods for p in PROPERTIES]
+    out.append(f"The certified brackets are {np.mean(widths):.1f} percentage points wide on average: in 53 input "
+               "dimensions sound bounds with this budget prove almost nothing either way, so only the statistical "
+               "estimate can be set beside the paper's (unsound) ProVe numbers.")
+    means = {m: t2[m]["mean"]["mean"] for m in methods}
+    out.append("The estimated violation rates (" + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in means.items())
+               + ") are measured over the whole input box, physically inconsistent scans included; they are far "
+               "above the paper's 5-12 %. The order of the means is "
+               + " < ".join(METHOD_NAMES[m] for m in sorted(means, key=means.get)) + ".")
+    return out
 
 
 def _verdict(low: float, high: float, want_positive: bool = True) -> str:
@@ -248,13 +281,16 @@ def _claims(methods, rooms, coll, curves, runs, ver) -> list[dict[str, Any]]:
     return claims
 
 
-def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims) -> None:
+def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims, findings) -> None:
     fidelity = Path(__file__).resolve().parents[1] / "docs" / "fidelity.md"
-    manifest = out / "manifest.json"
-    wall = ""
-    if manifest.exists():
-        m = json.loads(manifest.read_text())
-        wall = "\n".join(f"| {sid} | {sec:.0f} |" for sid, sec in m.get("step_seconds", {}).items())
+    records = [json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))]
+    wall = "\n".join(f"| {r['id']} | {r['seconds']:.0f} |" for r in records)
+    if records:
+        ends = [datetime.strptime(r["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for r in records]
+        span = max(ends) - min(e - r["seconds"] for e, r in zip(ends, records, strict=True))
+        total = sum(r["seconds"] for r in records)
+        wall += (f"\n| **sum of step times** | {total:.0f} ({total / 3600:.2f} h) |"
+                 f"\n| **wall time, first step start to last step end** | {span:.0f} ({span / 3600:.2f} h) |")
     lines = [
         f"# Reproduction report — profile `{profile['name']}`", "",
         "Every number below is computed from the files of this folder (runs/, eval/, verify/); "
@@ -281,6 +317,7 @@ def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims) -> Non
               f"{profile['bracket_boxes']} sub-boxes a property). The paper's numbers came from ProVe's semi-formal "
               "mode, which is not sound.", "",
               "## Figures", "", "![training](figures/training.png)", "", "![testing](figures/testing.png)", ""]
+    lines += ["## Observations", "", *[f"- {f}" for f in findings], ""]
     if wall:
         lines += ["## Wall time per step (this machine)", "", "| step | seconds |", "|---|---|", wall, ""]
     if fidelity.exists():
