@@ -12,17 +12,16 @@ import os
 from pathlib import Path
 from typing import Any
 
+from safenav_recipes.train_logging import wandb_and_mode
+
 
 def log_step_summary(out: Path, job_type: str, method: str, seed: int, config: dict[str, Any],
                      metrics: dict[str, float]) -> bool:
     """Log one step's summary metrics as a wandb run; returns whether anything was logged."""
-    mode = os.environ.get("WANDB_MODE", "offline")
-    if mode == "disabled" or os.environ.get("WANDB_DISABLED", "").lower() in ("1", "true", "yes"):
+    found = wandb_and_mode()
+    if found is None:
         return False
-    try:
-        import wandb
-    except ImportError:
-        return False
+    wandb, mode = found
     folder = Path(out) / "wandb-runs"
     folder.mkdir(parents=True, exist_ok=True)
     run = wandb.init(project=os.environ.get("WANDB_PROJECT", "safenav-curriculum"), mode=mode, group=method,

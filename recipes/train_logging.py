@@ -107,7 +107,8 @@ def progress_bar(total: int, initial: int, quiet: bool):
                 disable=quiet or not sys.stderr.isatty(), smoothing=0.1)
 
 
-def _start_wandb(out: Path, config: dict[str, Any], quiet: bool):
+def wandb_and_mode() -> tuple[Any, str] | None:
+    """(the wandb module, its mode) when wandb is installed and not disabled; offline unless WANDB_MODE says."""
     mode = os.environ.get("WANDB_MODE", "offline")
     if mode == "disabled" or os.environ.get("WANDB_DISABLED", "").lower() in ("1", "true", "yes"):
         return None
@@ -115,6 +116,14 @@ def _start_wandb(out: Path, config: dict[str, Any], quiet: bool):
         import wandb
     except ImportError:
         return None
+    return wandb, mode
+
+
+def _start_wandb(out: Path, config: dict[str, Any], quiet: bool):
+    found = wandb_and_mode()
+    if found is None:
+        return None
+    wandb, mode = found
     method = re.sub(r"[^A-Za-z0-9_-]", "_", config["curriculum"]["name"])  # a user file's name may hold anything
     return wandb.init(project=os.environ.get("WANDB_PROJECT", "safenav-curriculum"), mode=mode,
                       group=method, name=f"{method}-seed{config['seed']}",
