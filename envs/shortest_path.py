@@ -46,14 +46,16 @@ class ShortestPaths:
         self.graph = nx.Graph()
         n = len(self.corners)
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-        segments = [LineString([self.corners[i], self.corners[j]]) for i, j in pairs]
+        ij = np.array(pairs, np.int64).reshape(-1, 2)
+        segments = shapely.linestrings(np.stack([self.corners[ij[:, 0]], self.corners[ij[:, 1]]], axis=1))
         visible = shapely.contains(self._free_tol, segments)
         for (i, j), ok in zip(pairs, visible, strict=True):
             if ok:
                 self.graph.add_edge(i, j, weight=float(np.hypot(*(self.corners[i] - self.corners[j]))))
 
     def _visible_from(self, p: np.ndarray) -> np.ndarray:
-        segments = [LineString([p, c]) for c in self.corners]
+        # One vectorised call: building LineStrings one by one cost ~10 % of an evaluation.
+        segments = shapely.linestrings(np.stack([np.broadcast_to(p, self.corners.shape), self.corners], axis=1))
         return np.flatnonzero(shapely.contains(self._free_tol, segments))
 
     def length(self, start, goal) -> float:
