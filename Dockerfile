@@ -10,7 +10,6 @@ FROM ${BASE_IMAGE}
 
 ARG TORCH_WHEELS=docker/wheels
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
-ARG CODE_VERSION=unknown
 
 # SAPIEN's library links libX11 even when nothing is rendered.
 RUN apt-get update && apt-get install -y --no-install-recommends libx11-6 libgomp1 ca-certificates \
@@ -22,7 +21,7 @@ RUN if [ -s /etc/artifact-certs/ca-certificates.crt ]; then \
         printf '[global]\ncert = /etc/artifact-certs/ca-certificates.crt\n' > /etc/pip.conf; fi
 ENV VIRTUAL_ENV=/opt/venv PATH=/opt/venv/bin:$PATH \
     PYTHONWARNINGS=ignore::UserWarning:sapien._vulkan_tricks \
-    WANDB_MODE=offline PIP_DISABLE_PIP_VERSION_CHECK=1 ARTIFACT_CODE_VERSION=${CODE_VERSION}
+    WANDB_MODE=offline PIP_DISABLE_PIP_VERSION_CHECK=1
 RUN python3 -m venv /opt/venv
 
 WORKDIR /artifact
@@ -36,6 +35,10 @@ COPY artifact ./artifact
 COPY docs ./docs
 # Editable, so the report finds docs/ beside the code, as in a checkout.
 RUN pip install --no-cache-dir -c constraints.txt -e .
+
+# Last, so a new commit does not invalidate the heavy layers above.
+ARG CODE_VERSION=unknown
+ENV ARTIFACT_CODE_VERSION=${CODE_VERSION}
 
 VOLUME ["/artifact/results"]
 ENTRYPOINT ["artifact"]
