@@ -23,6 +23,12 @@ def run_name(method: str, seed: int) -> str:
     return f"{method}-s{seed}"
 
 
+def parse_run_name(name: str) -> tuple[str, int]:
+    """The inverse of `run_name`."""
+    method, seed = name.rsplit("-s", 1)
+    return method, int(seed)
+
+
 def build_steps(profile: Profile) -> list[Step]:
     """The pipeline of one profile: 3 methods x 3 seeds trained, each evaluated and verified, then the report."""
     steps: list[Step] = []
@@ -87,10 +93,10 @@ def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
                      episodes=config["episodes"], workers=1)
     result = evaluate([str(ckpt)], cfg)
     written = write_results(result, out / "eval" / config["run"])
-    method, seed = config["run"].rsplit("-s", 1)
+    method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary
                for k in ("success_rate", "collision_rate", "timeout_rate", "deviation_mean")}
-    log_step_summary(out, "evaluate", method, int(seed), config, metrics)
+    log_step_summary(out, "evaluate", method, seed, config, metrics)
     return {"files": {k: str(Path(v).relative_to(out)) for k, v in written.items()}}
 
 
@@ -126,10 +132,10 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
                          "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
                          "samples": est.samples, "bracket_lower": br.lower, "bracket_upper": br.upper,
                          "boxes": br.boxes})
-    method, seed = config["run"].rsplit("-s", 1)
+    method, seed = parse_run_name(config["run"])
     metrics = {f"{p}/violation_rate": sum(r["estimate"] for r in rows if r["property"] == p)
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
-    log_step_summary(out, "verify", method, int(seed), config, metrics)
+    log_step_summary(out, "verify", method, seed, config, metrics)
     target = out / "verify" / f"{config['run']}.json"
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
     return {"file": str(target.relative_to(out))}
