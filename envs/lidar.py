@@ -34,6 +34,8 @@ class LidarCaster:
         self._circle_start = np.cumsum([0] + [len(c) for c in circles]).astype(np.int64)
         self._boxes = np.concatenate([np.asarray(b, np.float64).reshape(-1, 6) for b in boxes])
         self._circles = np.concatenate([np.asarray(c, np.float64).reshape(-1, 3) for c in circles])
+        # Bounding-circle radius of each box, padded so that rounding never rejects a real hit.
+        self._box_radius = np.hypot(self._boxes[:, 4], self._boxes[:, 5]) + 1e-6
 
     @classmethod
     def from_scene(
@@ -81,7 +83,7 @@ class LidarCaster:
         out_dist = np.empty((len(slots), len(beam_angles)), np.float64)
         out_kind = np.empty((len(slots), len(beam_angles)), np.int8)
         _cast(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(beam_angles, np.float64), slots,
-              self._boxes, self._box_start, self._circles, self._circle_start, self.max_range,
+              self._boxes, self._box_radius, self._box_start, self._circles, self._circle_start, self.max_range,
               out_dist, out_kind)
         return out_dist, out_kind
 
@@ -92,21 +94,33 @@ def _yaw_of(pose: sapien.Pose) -> float:
 
 
 @numba.njit(cache=True, fastmath=False)
-def _cast(poses, angles, slots, boxes, box_start, circles, circle_start, max_range, out_dist, out_kind):
+def _cast(poses, angles, slots, boxes, box_radius, box_start, circles, circle_start, max_range,
+          out_dist, out_kind):
     n, nb = poses.shape[0], angles.shape[0]
+    dxs, dys = np.empty(nb), np.empty(nb)
     for row in range(n):
         k = slots[row]
         px_, py_, yaw = poses[row, 0], poses[row, 1], poses[row, 2]
         for j in range(nb):
             a = yaw + angles[j]
-            dx, dy = math.cos(a), math.sin(a)
-            best = max_range
-            kind = 0
-            for i in range(box_start[k], box_start[k + 1]):
-                c, s, hx, hy = boxes[i, 2], boxes[i, 3], boxes[i, 4], boxes[i, 5]
-                rx, ry = px_ - boxes[i, 0], py_ - boxes[i, 1]
-                # Ray in the box's frame, then the slab test.
-                ox, oy = c * rx + s * ry, -s * rx + c * ry
+            dxs[j], dys[j] = math.cos(a), math.sin(a)
+            out_dist[row, j] = max_range
+            out_kind[row, j] = 0
+        # Obstacles outside, beams inside: each box's frame change is done once per pose. Every beam
+        # still meets the boxes, then the circles, in the same order, so the nearest hit is the same.
+        for i in range(box_start[k], box_start[k + 1]):
+            c, s, hx, hy = boxes[i, 2], boxes[i, 3], boxes[i, 4], boxes[i, 5]
+            rx, ry = px_ - boxes[i, 0], py_ - boxes[i, 1]
+            ox, oy = c * rx + s * ry, -s * rx + c * ry
+            reach = box_radius[i]
+            for j in range(nb):
+                dx, dy = dxs[j], dys[j]
+                best = out_dist[row, j]
+                # Cheap rejection by the box's bounding circle (radius padded by 1e-6 m, so only beams
+                # the slab test would also reject are skipped): passes too wide, behind, or beyond best.
+                along = -(rx * dx + ry * dy)
+                if abs(ry * dx - rx * dy) > reach or along < -reach or along - reach > best:
+                    continue
                 ux, uy = c * dx + s * dy, -s * dx + c * dy
                 t0, t1 = 0.0, best
                 if abs(ux) < 1e-12:
@@ -130,13 +144,15 @@ def _cast(poses, angles, slots, boxes, box_start, circles, circle_start, max_ran
                     if t0 > t1:
                         continue
                 if t0 < best:
-                    best = t0
-                    kind = 1
-            for i in range(circle_start[k], circle_start[k + 1]):
-                rx, ry = px_ - circles[i, 0], py_ - circles[i, 1]
-                r = circles[i, 2]
+                    out_dist[row, j] = t0
+                    out_kind[row, j] = 1
+        for i in range(circle_start[k], circle_start[k + 1]):
+            rx, ry = px_ - circles[i, 0], py_ - circles[i, 1]
+            r = circles[i, 2]
+            cq = rx * rx + ry * ry - r * r
+            for j in range(nb):
+                dx, dy = dxs[j], dys[j]
                 bq = rx * dx + ry * dy
-                cq = rx * rx + ry * ry - r * r
                 if cq <= 0.0:
                     t = 0.0  # the beam starts inside the circle
                 else:
@@ -144,11 +160,9 @@ def _cast(poses, angles, slots, boxes, box_start, circles, circle_start, max_ran
                     if disc < 0.0 or bq > 0.0:
                         continue  # misses, or the circle lies behind the beam
                     t = -bq - math.sqrt(disc)
-                if t < best:
-                    best = t
-                    kind = 2
-            out_dist[row, j] = best
-            out_kind[row, j] = kind
+                if t < out_dist[row, j]:
+                    out_dist[row, j] = t
+                    out_kind[row, j] = 2
 
 
 def physx_scan(system: px.PhysxCpuSystem, origin: np.ndarray, yaw: float, beam_angles: np.ndarray,

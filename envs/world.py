@@ -67,6 +67,7 @@ class NavWorld:
         self.goal_distance = np.zeros(n)
         self.outcome = np.zeros(n, np.int8)
         self.needs_reset = np.ones(n, bool)
+        self.parked = np.zeros(n, bool)  # slots left out of stepping until their next reset (see park)
         self.obs = np.zeros((n, sensor.obs_size), np.float32)  # the latest observation of every slot
 
     # -- episodes -------------------------------------------------------------
@@ -90,56 +91,85 @@ class NavWorld:
             self.path_length[k] = 0.0
             self.outcome[k] = OUTCOME_NONE
             self.needs_reset[k] = False
+            self.parked[k] = False
             if self._paths is not None:
                 self.shortest_path[k] = self._paths[self.rooms[k].name].length(qpos[:2], spawn.goal)
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
 
+    def park(self, slots: np.ndarray) -> None:
+        """Stop the robots of `slots` (whose episodes have ended) and leave them out of stepping and
+        sensing until their next reset.
+
+        For batches that run out of work (an evaluation's last episodes): a parked robot stands still,
+        so PhysX lets it rest, and it is neither moved, read back nor scanned. It does not change
+        what the other slots do: a slot's trajectory is the same bit for bit whatever the other
+        slots of the scene do (tested).
+        """
+        slots = np.asarray(slots, np.int64)
+        if (~self.needs_reset[slots]).any():
+            bad = slots[~self.needs_reset[slots]].tolist()
+            raise RuntimeError(f"park() on slot(s) {bad} whose episode is still running")
+        for k in slots:
+            slot = self.scene.slots[k]
+            for j in slot.joints:
+                j.set_drive_velocity_target(0.0)
+            slot.robot.set_qvel(np.zeros(3, np.float32))
+        self.parked[slots] = True
+        self.outcome[slots] = OUTCOME_NONE
+
     def step(self, actions: np.ndarray) -> StepResult:
-        """Apply one action per slot for one control period."""
+        """Apply one action per slot for one control period (parked slots: any action, ignored)."""
         actions = np.asarray(actions)
         if actions.shape != (self.n,) or not np.issubdtype(actions.dtype, np.integer):
             raise ValueError(f"actions must be {self.n} integers, got shape {actions.shape} dtype {actions.dtype}")
         if actions.min(initial=0) < 0 or actions.max(initial=0) >= len(self._twist):
             raise ValueError(f"actions must lie in 0..{len(self._twist) - 1}, got {actions.tolist()}")
-        if self.needs_reset.any():
-            bad = np.flatnonzero(self.needs_reset).tolist()
+        live = ~self.parked
+        if (self.needs_reset & live).any():
+            bad = np.flatnonzero(self.needs_reset & live).tolist()
             raise RuntimeError(f"step() on slot(s) {bad} whose episode has ended: reset them first")
+        moving = np.flatnonzero(live).tolist()
 
         twist = self._twist[actions]
         c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
-        vx = c * twist[:, 0] - s * twist[:, 1]
-        vy = s * twist[:, 0] + c * twist[:, 1]
-        for k, slot in enumerate(self.scene.slots):
-            jx, jy, jyaw = slot.joints
+        # Python floats: one joint call per value, no numpy scalar boxing in this hot loop.
+        vx = (c * twist[:, 0] - s * twist[:, 1]).tolist()
+        vy = (s * twist[:, 0] + c * twist[:, 1]).tolist()
+        wz = twist[:, 2].tolist()
+        slots = self.scene.slots
+        for k in moving:
+            jx, jy, jyaw = slots[k].joints
             jx.set_drive_velocity_target(vx[k])
             jy.set_drive_velocity_target(vy[k])
-            jyaw.set_drive_velocity_target(twist[k, 2])
+            jyaw.set_drive_velocity_target(wz[k])
         for _ in range(self.preset.physics_substeps):
             self.scene.scene.step()
 
         old_xy = self.pose[:, :2].copy()
-        for k, slot in enumerate(self.scene.slots):
-            self.pose[k] = slot.robot.get_qpos()
-        self.steps += 1
+        for k in moving:
+            self.pose[k] = slots[k].robot.get_qpos()
+        self.steps += live
         self.path_length += np.hypot(*(self.pose[:, :2] - old_xy).T)
 
         collision = np.zeros(self.n, bool)
         for k, sphere in self.scene.contacts():
             if not sphere or self.preset.spheres_end_episode:
                 collision[k] = True
-        success = _touches_goal(self.pose, self.goal, self._goal_half) & ~collision
+        collision &= live  # a parked robot may still rest against the wall it hit
+        success = _touches_goal(self.pose, self.goal, self._goal_half) & ~collision & live
 
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
         r = self.preset.reward
         reward = r.progress_scale * (old_distance - self.goal_distance)
-        reward = np.where(success, r.reach, np.where(collision, r.crash, reward))
+        reward = np.where(success, r.reach, np.where(collision, r.crash, np.where(live, reward, 0.0)))
         terminated = success | collision
-        truncated = ~terminated & (self.steps >= self.preset.max_steps)
+        truncated = ~terminated & (self.steps >= self.preset.max_steps) & live
         self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
             collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
         self.needs_reset |= terminated | truncated
-        return StepResult(self.observe().copy(), reward.astype(np.float32), terminated, truncated, success, collision)
+        obs = self.observe() if len(moving) == self.n else self.observe(np.asarray(moving, np.int64))
+        return StepResult(obs.copy(), reward.astype(np.float32), terminated, truncated, success, collision)
 
     # -- sensing --------------------------------------------------------------
 

@@ -194,10 +194,24 @@ def load_policy(source: PolicySource) -> Policy:
 
     actor, _ = load_actor(source.path)
     actor = actor.double()  # see the module docstring: float64 keeps draws batch-independent
+    if not (isinstance(actor, torch.nn.Sequential)
+            and all(isinstance(m, torch.nn.Linear | torch.nn.Tanh) for m in actor)):
+        def module_policy(obs: np.ndarray) -> np.ndarray:
+            with torch.no_grad():
+                return actor(torch.from_numpy(obs.astype(np.float64))).numpy()
+
+        return module_policy
+    # The same kernels as nn.Linear / nn.Tanh (bit for bit), without the module call overhead,
+    # which was half the cost of a 64-row forward.
+    layers = [(m.weight.detach(), m.bias.detach()) if isinstance(m, torch.nn.Linear) else None for m in actor]
+    linear, tanh = torch.nn.functional.linear, torch.tanh
 
     def torch_policy(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            return actor(torch.from_numpy(obs.astype(np.float64))).numpy()
+            x = torch.from_numpy(obs.astype(np.float64))
+            for layer in layers:
+                x = tanh(x) if layer is None else linear(x, *layer)
+            return x.numpy()
 
     return torch_policy
 
@@ -246,8 +260,8 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
     """Run `jobs` in one batched world of `room`; one row (column arrays) per job, in finishing order.
 
     Slots are refilled with the next job as episodes end; once the queue is empty a finished slot
-    replays a dummy episode whose result is thrown away (NavWorld steps every slot). `stats`, if
-    given, gains "slot_steps": slots x world steps, the work done including those idle slots.
+    is parked (NavWorld.park: it stands still and costs almost nothing) until the last episode
+    ends. `stats`, if given, gains "slot_steps": slots x world steps, parked slots included.
     """
     from safenav.world import NavWorld
 
@@ -263,26 +277,29 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
     slot_policy = np.full(n, -1, np.int64)
     uniforms = np.zeros((n, max_steps))
     returns = np.zeros(n)
-    dummy = spawn_fn(jobs[0][1], jobs[0][2])
     rows: dict[str, list] = {c: [] for c in _COLUMNS}
     next_job = 0
 
-    def fill(slots: np.ndarray) -> None:
+    def fill(slots: np.ndarray) -> np.ndarray:
+        """Start the next jobs in `slots`, park the rest once the queue is empty; returns the started slots."""
         nonlocal next_job
+        start = slots[: max(0, len(jobs) - next_job)]
         spawns = []
-        for k in slots:
-            if next_job < len(jobs):
-                pid, seed, e = jobs[next_job]
-                slot_job[k], slot_policy[k] = next_job, pid
-                spawns.append(spawn_fn(seed, e))
-                if not greedy:
-                    uniforms[k] = action_uniforms(seed, e, max_steps)
-                next_job += 1
-            else:
-                slot_job[k], slot_policy[k] = -1, -1
-                spawns.append(dummy)
-        world.reset_slots(slots, spawns=spawns)
-        returns[slots] = 0.0
+        for k in start:
+            pid, seed, e = jobs[next_job]
+            slot_job[k], slot_policy[k] = next_job, pid
+            spawns.append(spawn_fn(seed, e))
+            if not greedy:
+                uniforms[k] = action_uniforms(seed, e, max_steps)
+            next_job += 1
+        if len(start):
+            world.reset_slots(start, spawns=spawns)
+            returns[start] = 0.0
+        idle = slots[len(start):]
+        if len(idle):
+            slot_job[idle], slot_policy[idle] = -1, -1
+            world.park(idle)
+        return start
 
     def record(k: int) -> None:
         pid, seed, e = jobs[slot_job[k]]
@@ -299,26 +316,24 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
     fill(np.arange(n))
     obs = world.observe()
     logits = np.zeros((n, preset.n_actions))
+    rows_of_slot = np.arange(n)
     world_steps = 0
-    while (slot_job >= 0).any():
+    while (active := slot_job >= 0).any():
         world_steps += 1
-        active = slot_job >= 0
-        logits[~active] = 0.0  # dummy slots: action 0, never recorded
         for pid in np.unique(slot_policy[active]):
             mask = slot_policy == pid
             logits[mask] = policies[int(pid)](obs[mask])
-        u = None if greedy else uniforms[np.arange(n), world.steps]
+        # Parked slots (logits left stale) get an action too; NavWorld ignores it.
+        u = None if greedy else uniforms[rows_of_slot, np.minimum(world.steps, max_steps - 1)]
         result = world.step(select_actions(logits, u).astype(np.int64))
         returns += result.reward
-        done = np.flatnonzero(world.needs_reset)
+        done = np.flatnonzero(world.needs_reset & active)
         if len(done):
-            finished = [k for k in done if slot_job[k] >= 0]
-            for k in finished:
+            for k in done:
                 record(k)
-            if progress is not None and finished:
-                progress(len(finished))
-            fill(done)
-            obs = world.observe(done)  # rescan only the slots that were reset
+            if progress is not None:
+                progress(len(done))
+            obs = world.observe(fill(done))  # rescan only the slots that were restarted
         else:
             obs = result.obs
     if stats is not None:

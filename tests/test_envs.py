@@ -108,6 +108,62 @@ def test_same_seed_same_trajectory_bit_for_bit(preset):
     assert a["next", "done"].any(), "the rollout should cross episode ends"
 
 
+def _random_drive(world, steps, park):
+    """Random actions in every slot for `steps` steps. Slot 0 restarts when its episode ends; the
+    others restart too, or with `park` are parked at the end of their first episode (their poses
+    then, by slot, go into the returned dict). Returns slot 0's poses and outcomes, and that dict."""
+    rng = np.random.default_rng(4)
+    poses, outcomes, parked_at = [], [], {}
+    for t in range(steps):
+        world.step(rng.integers(0, 6, world.n))
+        poses.append(world.pose[0].copy())
+        outcomes.append(int(world.outcome[0]))
+        ended = np.flatnonzero(world.needs_reset & ~world.parked)
+        if park and len(others := ended[ended > 0]):
+            world.park(others)
+            parked_at.update({int(k): world.pose[k].copy() for k in others})
+            ended = ended[ended == 0]
+        if len(ended):
+            world.reset_slots(ended, [np.random.default_rng([t, int(k)]) for k in ended])
+    return np.array(poses), outcomes, parked_at
+
+
+def test_parked_slots_stand_still_and_leave_the_others_unchanged():
+    room = get_room("envTest3")
+    runs = []
+    for park in (False, True):
+        world = NavWorld([room] * 6, PAPER, shortest_paths=False)
+        world.reset_slots(np.arange(6), [np.random.default_rng([9, k]) for k in range(6)])
+        runs.append(_random_drive(world, 1200, park))
+    (a, out_a, _), (b, out_b, parked_at) = runs
+    assert len(parked_at) == 5, "every other slot should end an episode (1000 steps at most) and be parked"
+    for k, pose in parked_at.items():
+        assert np.array_equal(world.pose[k], pose), "a parked robot moved"
+        assert world.outcome[k] == 0
+    assert set(out_a) & {1, 2}, "slot 0 should end episodes by success or collision"
+    assert np.array_equal(a, b) and out_a == out_b, "parking other slots changed slot 0's trajectory"
+
+
+def test_park_refuses_a_running_episode_and_reset_unparks():
+    world = NavWorld([get_room("baseEnv")] * 2, PAPER, shortest_paths=False)
+    # Open floor: slot 0 drives along the room, slot 1 faces the wall at y = 24, 1 m away.
+    world.reset_slots(np.arange(2), spawns=[Spawn(robot=(-15.0, 0.0, 0.0), goal=(15.0, 10.0)),
+                                            Spawn(robot=(0.0, 22.5, math.pi / 2), goal=(0.0, -20.0))])
+    with pytest.raises(RuntimeError, match="still running"):
+        world.park(np.array([1]))
+    while not world.needs_reset[1]:
+        world.step(np.zeros(2, np.int64))
+    assert world.outcome[1] == 2 and not world.needs_reset[0]
+    steps = int(world.steps[1])
+    world.park(np.array([1]))
+    world.step(np.zeros(2, np.int64))  # the parked slot does not block the running one
+    assert world.outcome[1] == 0 and world.steps[1] == steps
+    world.reset_slots(np.array([1]), [np.random.default_rng(7)])
+    assert not world.parked[1]
+    world.step(np.zeros(2, np.int64))
+    assert world.steps[1] == 1
+
+
 def test_gym_env_seed_reproduces_episode():
     def run(seed):
         env = gym.make("SafeNav/IntEnv-v0")

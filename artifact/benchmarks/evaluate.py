@@ -1,8 +1,11 @@
 """Evaluation speed: one checkpoint in the six test rooms, episodes and environment steps per second.
 
-Without --checkpoint it evaluates an untrained (seeded) actor, whose episodes run long (mostly
-timeouts or early collisions): a pessimistic load. The projection to the paper's 162,000 episodes
-is made from the measured episode rate.
+Without --checkpoint it evaluates the committed paper run's E2E seed-0 model (its best checkpoint,
+the one the paper pipeline tests), so the load is a trained policy's, as in the paper's evaluation;
+where that file is missing, an untrained seeded actor (long episodes: a pessimistic load). The
+projection to the paper's 162,000 episodes is made from the measured episode rate, start-up and
+each world's tail included; it is pessimistic for the paper run in one more way: every episode
+here computes its shortest path, while the paper's nine checkpoints share their episodes' paths.
 """
 
 from __future__ import annotations
@@ -16,8 +19,9 @@ PAPER_EPISODES = 3 * 3 * 6 * 3 * 1000  # methods x training seeds x rooms x eval
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--checkpoint", default=None, help="checkpoint to evaluate (default: an untrained actor)")
-    p.add_argument("--episodes", type=int, default=100, help="episodes per room and seed (default 100)")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint to evaluate (default: results/paper's e2e-s0 best model, else an untrained actor)")
+    p.add_argument("--episodes", type=int, default=500, help="episodes per room and seed (default 500)")
     p.add_argument("--seeds", default="0,1", help="comma-separated evaluation seeds (default 0,1)")
     p.add_argument("--num-envs", type=int, default=64, help="room slots per world (default 64)")
     p.add_argument("--workers", type=int, default=0, help="worker processes (default 0 = automatic)")
@@ -40,14 +44,28 @@ def _untrained_checkpoint(folder: Path) -> Path:
     return path
 
 
+def _paper_checkpoint() -> Path | None:
+    """The committed paper run's E2E seed-0 best checkpoint, if this is a checkout that has it."""
+    import json
+
+    folder = Path(__file__).resolve().parents[2] / "results" / "paper" / "runs" / "e2e-s0" / "checkpoints"
+    try:
+        best = json.loads((folder / "best.json").read_text())
+        path = folder / best[0]["file"]
+    except (OSError, ValueError, LookupError):
+        return None
+    return path if path.is_file() else None
+
+
 def run(args: argparse.Namespace) -> dict:
     from safenav_recipes.evaluation import TEST_ROOMS, EvalConfig, evaluate, resolve_workers
 
     seeds = tuple(int(s) for s in args.seeds.split(","))
     config = EvalConfig(rooms=TEST_ROOMS, seeds=seeds, episodes=args.episodes, greedy=args.greedy,
                         num_envs=args.num_envs, workers=args.workers)
+    paper = None if args.checkpoint else _paper_checkpoint()
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt = args.checkpoint or str(_untrained_checkpoint(Path(tmp)))
+        ckpt = args.checkpoint or (str(paper) if paper else str(_untrained_checkpoint(Path(tmp))))
         t0 = time.perf_counter()
         result = evaluate([ckpt], config)
         seconds = time.perf_counter() - t0
@@ -57,7 +75,7 @@ def run(args: argparse.Namespace) -> dict:
     outcomes = result.episodes["outcome"].to_pylist()
     eps = n / seconds
     return {
-        "checkpoint": args.checkpoint or "untrained (seeded mlp)",
+        "checkpoint": args.checkpoint or (str(paper) if paper else "untrained (seeded mlp)"),
         "rooms": len(TEST_ROOMS),
         "episodes": n,
         "env_steps": steps,
@@ -68,14 +86,12 @@ def run(args: argparse.Namespace) -> dict:
         "seconds": seconds,
         "episodes_per_s": eps,
         "steps_per_s": steps / seconds,
-        # Slots stepped per second, idle tail slots included: the rate a long run approaches.
-        "slot_steps_per_s": timing["slot_steps"] / seconds,
+        # Share of slot steps with an episode running; the rest are parked slots waiting for a
+        # world's last episodes (nearly free: not moved, scanned or fed to the policy).
         "slot_utilization": steps / timing["slot_steps"],
         # CPU the rollouts got per wall second (< workers when the cores are shared).
         "cores_used": timing["rollout_cpu_s"] / seconds,
         "paper_episodes": PAPER_EPISODES,
         "projected_paper_minutes": PAPER_EPISODES / eps / 60,
-        # Longest mean episode (steps) for which 162,000 episodes fit in 15 minutes at slot_steps_per_s.
-        "max_mean_steps_for_goal": timing["slot_steps"] / seconds * 900 / PAPER_EPISODES,
         "goal_minutes": 15.0,
     }
