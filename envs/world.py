@@ -101,9 +101,10 @@ class NavWorld:
         sensing until their next reset.
 
         For batches that run out of work (an evaluation's last episodes): a parked robot stands still,
-        so PhysX lets it rest, and it is neither moved, read back nor scanned. It does not change
-        what the other slots do: a slot's trajectory is the same bit for bit whatever the other
-        slots of the scene do (tested).
+        so PhysX lets it rest, and it is neither moved, read back nor scanned. A robot in free motion
+        moves the same bit for bit whatever the other slots do (tested); PhysX batches the contact
+        constraints of different slots together, though, so a robot grazing an obstacle can end up
+        ~1e-4 m elsewhere when other slots are parked instead of driving (docs/evaluation.md).
         """
         slots = np.asarray(slots, np.int64)
         if (~self.needs_reset[slots]).any():

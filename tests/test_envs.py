@@ -108,40 +108,43 @@ def test_same_seed_same_trajectory_bit_for_bit(preset):
     assert a["next", "done"].any(), "the rollout should cross episode ends"
 
 
-def _random_drive(world, steps, park):
-    """Random actions in every slot for `steps` steps. Slot 0 restarts when its episode ends; the
-    others restart too, or with `park` are parked at the end of their first episode (their poses
-    then, by slot, go into the returned dict). Returns slot 0's poses and outcomes, and that dict."""
+def _drive_with_neighbours(world, steps, park):
+    """Slot 0 drives a fixed square on open floor; the others drive mostly ahead into the walls and
+    restart, or with `park` are parked at the end of their first episode (their poses then, by
+    slot, go into the returned dict). Returns slot 0's poses and that dict."""
     rng = np.random.default_rng(4)
-    poses, outcomes, parked_at = [], [], {}
+    square = [PAPER.action_index(a) for a in ("forward", "strafe_left", "backward", "strafe_right")]
+    poses, parked_at = [], {}
     for t in range(steps):
-        world.step(rng.integers(0, 6, world.n))
+        actions = rng.choice(6, world.n, p=[0.6] + [0.08] * 5)  # mostly ahead: into the walls
+        actions[0] = square[(t // 25) % 4]
+        world.step(actions)
         poses.append(world.pose[0].copy())
-        outcomes.append(int(world.outcome[0]))
         ended = np.flatnonzero(world.needs_reset & ~world.parked)
-        if park and len(others := ended[ended > 0]):
-            world.park(others)
-            parked_at.update({int(k): world.pose[k].copy() for k in others})
-            ended = ended[ended == 0]
-        if len(ended):
+        assert 0 not in ended, "slot 0 should stay clear of everything"
+        if park and len(ended):
+            world.park(ended)
+            parked_at.update({int(k): world.pose[k].copy() for k in ended})
+        elif len(ended):
             world.reset_slots(ended, [np.random.default_rng([t, int(k)]) for k in ended])
-    return np.array(poses), outcomes, parked_at
+    return np.array(poses), parked_at
 
 
-def test_parked_slots_stand_still_and_leave_the_others_unchanged():
-    room = get_room("envTest3")
+def test_parked_slots_stand_still_and_a_free_robot_is_unaffected():
+    room = get_room("baseEnv")
     runs = []
     for park in (False, True):
         world = NavWorld([room] * 6, PAPER, shortest_paths=False)
-        world.reset_slots(np.arange(6), [np.random.default_rng([9, k]) for k in range(6)])
-        runs.append(_random_drive(world, 1200, park))
-    (a, out_a, _), (b, out_b, parked_at) = runs
-    assert len(parked_at) == 5, "every other slot should end an episode (1000 steps at most) and be parked"
+        spawns = [Spawn(robot=(0.0, 0.0, 0.0), goal=(20.0, -20.0))]
+        spawns += [Spawn(robot=(8.0 * k - 24.0, 21.0, math.pi / 2), goal=(-20.0, -20.0)) for k in range(1, 6)]
+        world.reset_slots(np.arange(6), spawns=spawns)
+        runs.append(_drive_with_neighbours(world, 400, park))
+    (a, _), (b, parked_at) = runs
+    assert len(parked_at) == 5, "every other slot should end an episode and be parked"
     for k, pose in parked_at.items():
         assert np.array_equal(world.pose[k], pose), "a parked robot moved"
-        assert world.outcome[k] == 0
-    assert set(out_a) & {1, 2}, "slot 0 should end episodes by success or collision"
-    assert np.array_equal(a, b) and out_a == out_b, "parking other slots changed slot 0's trajectory"
+        assert world.outcome[k] == 0 and world.parked[k]
+    assert np.array_equal(a, b), "parking other slots changed a free robot's trajectory"
 
 
 def test_park_refuses_a_running_episode_and_reset_unparks():

@@ -232,3 +232,14 @@ def test_cli_writes_the_three_files(ckpts, tmp_path, capsys):
     assert doc["action_selection"] == "greedy" and doc["summary"][0]["episodes"] == 2
     assert sorted(p.name for p in out.iterdir()) == sorted([EPISODES_FILE, SUMMARY_CSV, SUMMARY_JSON])
     assert pq.read_table(out / EPISODES_FILE).num_rows == 2
+
+
+def test_bench_evaluate_reports_its_rates(ckpts, capsys):
+    argv = ["bench", "evaluate", "--checkpoint", ckpts[0], "--episodes", "3", "--seeds", "0", "--num-envs", "2",
+            "--workers", "1", "--json"]
+    assert cli_main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["episodes"] == 6 * 3 and doc["rooms"] == 6 and doc["checkpoint"] == ckpts[0]
+    assert doc["episodes_per_s"] > 0 and doc["steps_per_s"] > doc["episodes_per_s"]
+    assert doc["projected_paper_minutes"] == pytest.approx(162_000 / doc["episodes_per_s"] / 60)
+    assert 0 < doc["slot_utilization"] <= 1
