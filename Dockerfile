@@ -38,7 +38,8 @@ RUN pip install --no-cache-dir -c constraints.txt -e .
 
 # Last, so a new commit does not invalidate the heavy layers above.
 ARG CODE_VERSION=unknown
-ENV ARTIFACT_CODE_VERSION=${CODE_VERSION}
+# Unbuffered: `docker run` without a terminal shows each step's progress as it happens.
+ENV ARTIFACT_CODE_VERSION=${CODE_VERSION} PYTHONUNBUFFERED=1
 
 VOLUME ["/artifact/results"]
 ENTRYPOINT ["artifact"]

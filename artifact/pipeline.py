@@ -93,6 +93,18 @@ class Pipeline:
                     raise ValueError(f"step {s.id} depends on unknown step {d}")
         self.out = Path(out_dir)
         self.keys = self._keys()
+        self.dependents = self._dependents()
+
+    def _dependents(self) -> dict[str, int]:
+        """How many steps depend on each step, directly or not."""
+        below: dict[str, set[str]] = {sid: set() for sid in self.steps}
+        for sid in self.order():  # dependencies come first, so walk upwards from each step
+            for d in self.steps[sid].deps:
+                below[d].add(sid)
+        for sid in reversed(self.order()):
+            for d in self.steps[sid].deps:
+                below[d] |= below[sid]
+        return {sid: len(v) for sid, v in below.items()}
 
     def _keys(self) -> dict[str, str]:
         keys: dict[str, str] = {}
@@ -145,6 +157,9 @@ class Pipeline:
         try:
             while todo or running:
                 ready = [sid for sid in self.order() if sid in todo and all(d in done for d in self.steps[sid].deps)]
+                # Steps that others wait on go first (trainings before the evaluations of finished
+                # runs), so that the long steps do not end up alone on the critical path.
+                ready.sort(key=lambda sid: -self.dependents[sid])
                 for sid in ready:
                     if len(running) >= jobs:
                         break

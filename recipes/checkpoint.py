@@ -33,8 +33,10 @@ def save_checkpoint(path: str | Path, *, actor: nn.Module, critic: nn.Module | N
             raise ValueError(f"checkpoint meta needs {key!r}")
     payload = {"format": CHECKPOINT_FORMAT, "meta": dict(meta), "actor": actor.state_dict(),
                "critic": None if critic is None else critic.state_dict(), **extra}
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        # Through a file object, not a path: torch then names the zip's root "archive" instead of
+        # after the (random) temporary file, so the same weights give the same bytes and hash.
+        torch.save(payload, f)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

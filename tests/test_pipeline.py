@@ -48,6 +48,18 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     assert _calls(tmp_path)[-1] == "sum" and len(_calls(tmp_path)) == 3
 
 
+def test_steps_that_others_wait_on_run_first(tmp_path):
+    steps = [
+        Step("n/a", "pipeline_steps:make_number", {"value": 1}),  # first in graph order, a leaf
+        Step("n/b", "pipeline_steps:make_number", {"value": 2}),
+        Step("sum", "pipeline_steps:add_numbers", {"values": [2]}, deps=("n/b",)),
+    ]
+    p = Pipeline(steps, tmp_path)
+    assert p.dependents == {"n/a": 0, "n/b": 1, "sum": 0}
+    p.run(jobs=1)
+    assert _calls(tmp_path) == ["number:2", "number:1", "sum"]
+
+
 def test_a_failing_step_stops_the_run_and_keeps_finished_steps(tmp_path):
     steps = _steps() + [Step("bad", "pipeline_steps:fail", {}, deps=("sum",))]
     with pytest.raises(StepFailed, match="bad.*fails on purpose"):

@@ -112,11 +112,12 @@ def test_freeze_critic_option(tmp_path):
 # -- determinism and resume ----------------------------------------------------
 
 def test_same_seed_same_weights(tmp_path, tol_run):
-    cur = write_curriculum(tmp_path / "tol.toml", [("baseEnv", 600, []), ("intEnv", 1200, [0]),
-                                                   ("finalEnv", 1200, [0, 1])])
+    cur = str(tol_run.parent / "tol.toml")  # the fixture's own curriculum file: the same config, hash included
     train(TrainConfig(method=cur, out=str(tmp_path / "again"), **TINY), quiet=True)
     a, b = tol_run / "checkpoints" / "last.pt", tmp_path / "again" / "checkpoints" / "last.pt"
     assert same(weights(a), weights(b)) and same(weights(a, "critic"), weights(b, "critic"))
+    best_a, best_b = (r / "checkpoints" / "best-1.pt" for r in (tol_run, tmp_path / "again"))
+    assert best_a.read_bytes() == best_b.read_bytes(), "same training, different checkpoint bytes"
     train(TrainConfig(method=cur, out=str(tmp_path / "seed1"), seed=1, **TINY), quiet=True)
     assert not same(weights(a), weights(tmp_path / "seed1" / "checkpoints" / "last.pt"))
 
