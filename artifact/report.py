@@ -98,7 +98,9 @@ def _write_table(folder: Path, name: str, header: list[str], rows: list[list[str
 def _save_figure(fig, folder: Path, name: str) -> None:
     for ext in ("png", "pdf"):
         with atomic_path(folder / f"{name}.{ext}") as tmp:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            # No creation date in the PDF: the same results give the same file.
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight",
+                        metadata={"CreationDate": None} if ext == "pdf" else None)
     plt.close(fig)
 
 

@@ -109,3 +109,23 @@ def test_the_ray_executor_runs_remote_steps_on_a_local_instance(tmp_path):
         ray.shutdown()
     assert records["sum"]["outputs"] == {"sum": 11}
     assert sorted(_calls(tmp_path)) == ["number:5", "number:6", "sum"]
+
+
+def test_the_report_of_the_committed_quick_results_is_reproducible(tmp_path):
+    """Tables and figures are a function of the results alone: rewritten from results/quick, twice."""
+    import shutil
+    from pathlib import Path
+
+    from safenav_artifact.report import write_report
+
+    committed = Path(__file__).resolve().parents[1] / "results" / "quick"
+    out = tmp_path / "quick"
+    shutil.copytree(committed, out, ignore=shutil.ignore_patterns("wandb", "*.pt"))
+    files = {}
+    for _ in range(2):
+        write_report(out, QUICK.as_dict())
+        files[len(files)] = {p.relative_to(out): p.read_bytes() for d in ("tables", "figures")
+                             for p in sorted((out / d).iterdir())}
+    assert files[0] == files[1], "the same results gave different report files"
+    for rel, data in files[0].items():
+        assert data == (committed / rel).read_bytes(), f"{rel} differs from the committed one"
