@@ -98,12 +98,9 @@ class Pipeline:
     def _dependents(self) -> dict[str, int]:
         """How many steps depend on each step, directly or not."""
         below: dict[str, set[str]] = {sid: set() for sid in self.steps}
-        for sid in self.order():  # dependencies come first, so walk upwards from each step
+        for sid in reversed(self.order()):  # a step's dependents are all done before it is reached
             for d in self.steps[sid].deps:
-                below[d].add(sid)
-        for sid in reversed(self.order()):
-            for d in self.steps[sid].deps:
-                below[d] |= below[sid]
+                below[d] |= below[sid] | {sid}
         return {sid: len(v) for sid, v in below.items()}
 
     def _keys(self) -> dict[str, str]:

@@ -93,6 +93,17 @@ def _yaw_of(pose: sapien.Pose) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _slab(o, u, h, t0, t1):
+    """Clip [t0, t1] to where o + t u lies in [-h, h] (one axis of a box); t0 > t1 when it never does."""
+    if abs(u) < 1e-12:
+        return (t0, t1) if abs(o) <= h else (1.0, 0.0)
+    ta, tb = (-h - o) / u, (h - o) / u
+    if ta > tb:
+        ta, tb = tb, ta
+    return max(t0, ta), min(t1, tb)
+
+
 @numba.njit(cache=True, fastmath=False)
 def _cast(poses, angles, slots, boxes, box_radius, box_start, circles, circle_start, max_range,
           out_dist, out_kind):
@@ -121,28 +132,14 @@ def _cast(poses, angles, slots, boxes, box_radius, box_start, circles, circle_st
                 along = -(rx * dx + ry * dy)
                 if abs(ry * dx - rx * dy) > reach or along < -reach or along - reach > best:
                     continue
+                # Ray in the box's frame, then the slab test on each axis.
                 ux, uy = c * dx + s * dy, -s * dx + c * dy
-                t0, t1 = 0.0, best
-                if abs(ux) < 1e-12:
-                    if abs(ox) > hx:
-                        continue
-                else:
-                    ta, tb = (-hx - ox) / ux, (hx - ox) / ux
-                    if ta > tb:
-                        ta, tb = tb, ta
-                    t0, t1 = max(t0, ta), min(t1, tb)
-                    if t0 > t1:
-                        continue
-                if abs(uy) < 1e-12:
-                    if abs(oy) > hy:
-                        continue
-                else:
-                    ta, tb = (-hy - oy) / uy, (hy - oy) / uy
-                    if ta > tb:
-                        ta, tb = tb, ta
-                    t0, t1 = max(t0, ta), min(t1, tb)
-                    if t0 > t1:
-                        continue
+                t0, t1 = _slab(ox, ux, hx, 0.0, best)
+                if t0 > t1:
+                    continue
+                t0, t1 = _slab(oy, uy, hy, t0, t1)
+                if t0 > t1:
+                    continue
                 if t0 < best:
                     out_dist[row, j] = t0
                     out_kind[row, j] = 1

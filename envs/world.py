@@ -129,7 +129,8 @@ class NavWorld:
         if (self.needs_reset & live).any():
             bad = np.flatnonzero(self.needs_reset & live).tolist()
             raise RuntimeError(f"step() on slot(s) {bad} whose episode has ended: reset them first")
-        moving = np.flatnonzero(live).tolist()
+        live_slots = np.flatnonzero(live)
+        moving = live_slots.tolist()
 
         twist = self._twist[actions]
         c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
@@ -163,14 +164,13 @@ class NavWorld:
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
         r = self.preset.reward
         reward = r.progress_scale * (old_distance - self.goal_distance)
-        reward = np.where(success, r.reach, np.where(collision, r.crash, np.where(live, reward, 0.0)))
+        reward = np.where(success, r.reach, np.where(collision, r.crash, reward))  # parked: pose unchanged, 0
         terminated = success | collision
         truncated = ~terminated & (self.steps >= self.preset.max_steps) & live
         self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
             collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
         self.needs_reset |= terminated | truncated
-        obs = self.observe() if len(moving) == self.n else self.observe(np.asarray(moving, np.int64))
-        return StepResult(obs.copy(), reward.astype(np.float32), terminated, truncated, success, collision)
+        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated, success, collision)
 
     # -- sensing --------------------------------------------------------------
 

@@ -194,15 +194,8 @@ def load_policy(source: PolicySource) -> Policy:
 
     actor, _ = load_actor(source.path)
     actor = actor.double()  # see the module docstring: float64 keeps draws batch-independent
-    if not (isinstance(actor, torch.nn.Sequential)
-            and all(isinstance(m, torch.nn.Linear | torch.nn.Tanh) for m in actor)):
-        def module_policy(obs: np.ndarray) -> np.ndarray:
-            with torch.no_grad():
-                return actor(torch.from_numpy(obs.astype(np.float64))).numpy()
-
-        return module_policy
-    # The same kernels as nn.Linear / nn.Tanh (bit for bit), without the module call overhead,
-    # which was half the cost of a 64-row forward.
+    # load_actor builds policy.mlp (Linear/Tanh). Run it as the same kernels as nn.Linear / nn.Tanh
+    # (bit for bit), without the module call overhead, which was half the cost of a 64-row forward.
     layers = [(m.weight.detach(), m.bias.detach()) if isinstance(m, torch.nn.Linear) else None for m in actor]
     linear, tanh = torch.nn.functional.linear, torch.tanh
 

@@ -46,13 +46,11 @@ def _untrained_checkpoint(folder: Path) -> Path:
 
 def _paper_checkpoint() -> Path | None:
     """The committed paper run's E2E seed-0 best checkpoint, if this is a checkout that has it."""
-    import json
+    from safenav_artifact.steps import _best_checkpoints
 
-    folder = Path(__file__).resolve().parents[2] / "results" / "paper" / "runs" / "e2e-s0" / "checkpoints"
     try:
-        best = json.loads((folder / "best.json").read_text())
-        path = folder / best[0]["file"]
-    except (OSError, ValueError, LookupError):
+        path = _best_checkpoints(Path(__file__).resolve().parents[2] / "results" / "paper", "e2e-s0", 1)[0]
+    except (OSError, ValueError, RuntimeError):
         return None
     return path if path.is_file() else None
 
@@ -65,7 +63,7 @@ def run(args: argparse.Namespace) -> dict:
                         num_envs=args.num_envs, workers=args.workers)
     paper = None if args.checkpoint else _paper_checkpoint()
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt = args.checkpoint or (str(paper) if paper else str(_untrained_checkpoint(Path(tmp))))
+        ckpt = args.checkpoint or str(paper or _untrained_checkpoint(Path(tmp)))
         t0 = time.perf_counter()
         result = evaluate([ckpt], config)
         seconds = time.perf_counter() - t0
@@ -75,7 +73,7 @@ def run(args: argparse.Namespace) -> dict:
     outcomes = result.episodes["outcome"].to_pylist()
     eps = n / seconds
     return {
-        "checkpoint": args.checkpoint or (str(paper) if paper else "untrained (seeded mlp)"),
+        "checkpoint": ckpt if args.checkpoint or paper else "untrained (seeded mlp)",
         "rooms": len(TEST_ROOMS),
         "episodes": n,
         "env_steps": steps,
