@@ -1,8 +1,13 @@
 """What a training run reports: episode statistics, metrics.csv, wandb (when installed), a progress bar.
 
-CSV is always written (one row per PPO batch). wandb is used only when it can
-be imported and is not disabled (WANDB_MODE=disabled or WANDB_DISABLED=true);
-it runs offline unless the user's WANDB_MODE says otherwise.
+CSV is always written (one row per PPO batch). wandb runs too, offline unless the
+user's WANDB_MODE says otherwise, and not at all with WANDB_MODE=disabled or
+WANDB_DISABLED=true. It is quiet: wandb's own console lines are off, and the
+commands print one line saying where the offline runs are and how to sync them.
+
+The run is written with wandb.init directly rather than TorchRL's WandbLogger:
+that logger switches WANDB_MODE for the whole process once it has started and
+records the machine's editable source paths in the run's config.
 """
 
 from __future__ import annotations
@@ -78,14 +83,15 @@ class EpisodeStats:
 class RunLog:
     """metrics.csv plus, when available, a wandb run; `resume_step` drops rows logged after a checkpoint."""
 
-    def __init__(self, out: Path, config: dict[str, Any], *, resume_step: int | None, quiet: bool):
+    def __init__(self, out: Path, config: dict[str, Any], *, resume_step: int | None, quiet: bool,
+                 group: str | None = None):
         self.path = Path(out) / "metrics.csv"
         if resume_step is not None and self.path.exists():
             _truncate(self.path, resume_step)
         else:
             with open(self.path, "w", newline="") as f:
                 csv.writer(f).writerow(CSV_FIELDS)
-        self.wandb = _start_wandb(Path(out), config, quiet)
+        self.wandb = _start_wandb(Path(out), config, group)
 
     def log(self, row: dict[str, Any]) -> None:
         with open(self.path, "a", newline="") as f:
@@ -108,28 +114,32 @@ def progress_bar(total: int, initial: int, quiet: bool):
 
 
 def wandb_and_mode() -> tuple[Any, str] | None:
-    """(the wandb module, its mode) when wandb is installed and not disabled; offline unless WANDB_MODE says."""
+    """(the wandb module, its mode), or None when the user disabled it; offline unless WANDB_MODE says."""
     mode = os.environ.get("WANDB_MODE", "offline")
     if mode == "disabled" or os.environ.get("WANDB_DISABLED", "").lower() in ("1", "true", "yes"):
         return None
-    try:
-        import wandb
-    except ImportError:
-        return None
+    import wandb  # imported here: it costs about a second, and --help must not pay it
+
     return wandb, mode
 
 
-def _start_wandb(out: Path, config: dict[str, Any], quiet: bool):
+def wandb_settings(wandb: Any) -> Any:
+    """Quiet runs: no banner, no console capture (the progress bar and the CSV are the console)."""
+    return wandb.Settings(silent=True, console="off")
+
+
+def _start_wandb(out: Path, config: dict[str, Any], group: str | None):
     found = wandb_and_mode()
     if found is None:
         return None
     wandb, mode = found
     method = re.sub(r"[^A-Za-z0-9_-]", "_", config["curriculum"]["name"])  # a user file's name may hold anything
     return wandb.init(project=os.environ.get("WANDB_PROJECT", "safenav-curriculum"), mode=mode,
-                      group=method, name=f"{method}-seed{config['seed']}",
+                      group=group or method, name=f"{method}-seed{config['seed']}",
                       id=f"{method}-s{config['seed']}-{config['config_hash'][:8]}", resume="allow",
                       config={**config, "method": method}, dir=str(out), job_type="train",
-                      settings=wandb.Settings(silent=quiet))
+                      tags=[config.get("preset", "paper"), config.get("profile", "quick")],
+                      settings=wandb_settings(wandb))
 
 
 def _truncate(path: Path, step: int) -> None:

@@ -1,20 +1,49 @@
-"""wandb logging of evaluation and verification steps: offline runs on disk, nothing when disabled."""
+"""wandb: offline runs on disk by default, holding what was logged; nothing when disabled."""
 
-import pytest
+from __future__ import annotations
 
-from safenav_artifact.tracking import log_step_summary
+from pathlib import Path
+
+from safenav_artifact.tracking import log_step_summary, offline_runs, read_offline_run, sync_hint
 
 
-def test_an_offline_wandb_run_is_written_per_step(tmp_path, monkeypatch):
-    pytest.importorskip("wandb")
+def test_a_step_summary_is_an_offline_run_holding_its_keys(tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_MODE", raising=False)  # the default is offline
+    monkeypatch.delenv("WANDB_DISABLED", raising=False)
+    assert log_step_summary(tmp_path, "evaluate", "tol", 1, {"episodes": 10}, {"envTest1/collision_rate": 0.1},
+                            group="quick/tol")
+    runs = offline_runs(tmp_path)
+    assert len(runs) == 1
+    run = read_offline_run(runs[0])
+    assert run["group"] == "quick/tol" and run["job_type"] == "evaluate"
+    assert run["config"]["episodes"] == 10 and run["config"]["method"] == "tol"
+    assert run["summary"]["envTest1/collision_rate"] == 0.1
+    assert "wandb sync" in sync_hint(tmp_path)
+
+
+def test_a_training_run_logs_every_update_offline(tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.delenv("WANDB_DISABLED", raising=False)
-    assert log_step_summary(tmp_path, "evaluate", "tol", 1, {"episodes": 10}, {"envTest1/collision_rate": 0.1})
-    runs = list((tmp_path / "wandb-runs" / "wandb").glob("offline-run-*"))
-    assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
+    from safenav_recipes.train import TrainConfig, train
+
+    cur = tmp_path / "c.toml"
+    cur.write_text('name = "tiny"\n[[stages]]\nroom = "baseEnv"\nsteps = 1200\nfreeze = []\n')
+    out = tmp_path / "run"
+    train(TrainConfig(method=str(cur), profile="paper", num_envs=20, frames_per_batch=600, minibatch=300,
+                      epochs=1, checkpoint_every=600, out=str(out)), quiet=True)
+    runs = offline_runs(out)
+    assert len(runs) == 1
+    run = read_offline_run(runs[0])
+    assert run["job_type"] == "train" and run["config"]["seed"] == 0
+    assert run["config"]["curriculum"]["name"] == "tiny"
+    steps = [h["step"] for h in run["history"] if "step" in h]
+    assert steps == [600, 1200]  # one point per PPO update
+    for key in ("rolling_success", "loss_objective", "loss_critic", "kl", "steps_per_s"):
+        assert all(key in h for h in run["history"] if "step" in h), key
 
 
 def test_disabled_wandb_logs_nothing(tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "disabled")
     assert not log_step_summary(tmp_path, "verify", "e2e", 0, {}, {"Theta0/violation_rate": 0.5})
     assert not (tmp_path / "wandb-runs").exists()
+    assert sync_hint(Path(tmp_path)) is None
