@@ -24,3 +24,6 @@ TABLE2 = {
 E2E_TRAINING_SUCCESS = 0.80
 
 METHOD_NAMES = {"e2e": "E2E", "tol": "ToL", "ft": "FT"}
+
+# Section 4.1: "the steps required to reach the constant high success rate by the E2E methodology ... are 6M".
+E2E_STEPS_TO_HIGH_SUCCESS = 6_000_000

@@ -1,0 +1,174 @@
+"""The paper's claims, measured in one results folder, each with a verdict and the rule that gave it.
+
+Verdicts (the same three everywhere):
+- confirmed: the 95 % interval excludes zero (or the claim's threshold) in the paper's direction;
+- refuted: the interval excludes the paper's own effect (for a directional claim), or lies
+  wholly outside the claim's margin or threshold;
+- inconclusive: neither; more seeds would narrow the interval.
+A confirmed claim whose interval also excludes the paper's effect says so in its note: the
+direction holds, the size does not.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2
+from .data import FolderResults
+from .statistics import bootstrap_diff, bootstrap_mean
+
+CONFIRMED, REFUTED, INCONCLUSIVE = "confirmed", "refuted", "inconclusive"
+STEPS_FACTOR = 2.0
+""""About 6M steps" is read as within a factor of two: 3M to 12M."""
+EQUIVALENCE_MARGIN = 3.0
+""""About as safe": the collision rates within 3 percentage points."""
+
+
+def directional(lo: float, hi: float, paper_effect: float) -> str:
+    """A claim that an effect is positive; the paper measured `paper_effect` > 0."""
+    if lo > 0:
+        return CONFIRMED
+    return REFUTED if hi < paper_effect else INCONCLUSIVE
+
+
+def within(lo: float, hi: float, low: float, high: float) -> str:
+    """A claim that a value lies in [low, high]."""
+    if low <= lo and hi <= high:
+        return CONFIRMED
+    return REFUTED if hi < low or lo > high else INCONCLUSIVE
+
+
+def above(lo: float, hi: float, threshold: float) -> str:
+    """A claim that a value exceeds `threshold`."""
+    if lo > threshold:
+        return CONFIRMED
+    return REFUTED if hi < threshold else INCONCLUSIVE
+
+
+def paper_unseen_gain(method: str, rooms: list[str]) -> float:
+    """The paper's Table 1 gain of `method` averaged over the same unseen rooms the claim uses."""
+    return float(np.mean([TABLE1[method][r] for r in rooms]))
+
+
+def steps_to_success(curve: dict[str, np.ndarray], threshold: float = E2E_TRAINING_SUCCESS) -> float:
+    """First step of the last stage at which rolling success reaches `threshold` (inf: never)."""
+    last = curve["stage"] == np.nanmax(curve["stage"])
+    hit = np.flatnonzero(last & (curve["rolling_success"] >= threshold))
+    return float(curve["step"][hit[0]]) if len(hit) else math.inf
+
+
+def _claim(cid: str, text: str, paper: str, effect: str, ci: list, verdict: str, rule: str,
+           value: float | list[float] | None = None, note: str = "") -> dict[str, Any]:
+    return {"id": cid, "claim": text, "paper": paper, "effect": effect, "value": value, "ci95": ci,
+            "verdict": verdict, "rule": rule, "note": note}
+
+
+def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
+    """C0..C4 for the methods this folder holds."""
+    methods = res.methods
+    claims = []
+    if "e2e" in methods:
+        claims.append(_steps_claim(res))
+        final = np.array([np.nanmax(res.curves[run]["rolling_success"][-max(1, len(res.curves[run]["step"]) // 10):])
+                          for run in res.runs("e2e")])
+        mean, lo, hi = bootstrap_mean(100 * final)
+        claims.append(_claim(
+            "C1", "E2E reaches a high (> 80 %) rolling training success in finalEnv", "> 80 % within 6M steps",
+            f"{mean:.1f} % (best of the last 10 % of training)", [lo, hi],
+            above(lo, hi, 100 * E2E_TRAINING_SUCCESS), "interval above 80 %: confirmed; below: refuted", mean))
+    unseen = res.unseen
+    if {"e2e", "tol"} <= set(methods):
+        paper = paper_unseen_gain("tol", unseen)
+        eff, lo, hi = bootstrap_diff(100 * res.unseen_mean("collision_rate", "e2e"),
+                                     100 * res.unseen_mean("collision_rate", "tol"))
+        verdict = directional(lo, hi, paper)
+        claims.append(_claim(
+            "C2", "ToL collides less than E2E in the unseen rooms",
+            f"E2E - ToL = {paper:.1f} pp (Table 1, mean of the unseen rooms)",
+            f"E2E - ToL = {eff:.1f} pp", [lo, hi], verdict,
+            f"interval above 0: confirmed; below the paper's {paper:.1f} pp: refuted", eff,
+            _size_note(verdict, hi, paper)) | {"paper_effect": paper})
+    if {"e2e", "ft"} <= set(methods):
+        paper = paper_unseen_gain("ft", unseen)
+        eff, lo, hi = bootstrap_diff(100 * res.unseen_mean("collision_rate", "e2e"),
+                                     100 * res.unseen_mean("collision_rate", "ft"))
+        m = EQUIVALENCE_MARGIN
+        claims.append(_claim(
+            "C3", f"FT is about as safe as E2E in the unseen rooms (within {m:.0f} pp)",
+            f"E2E - FT = {paper:.1f} pp (Table 1, mean of the unseen rooms)", f"E2E - FT = {eff:.1f} pp", [lo, hi],
+            within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff))
+    if {"tol", "ft", "e2e"} <= set(methods):
+        claims.append(_order_claim(res))
+    n = len(res.profile["train_seeds"])
+    for c in claims:
+        c["settle"] = what_would_settle(c, n)
+    return claims
+
+
+def what_would_settle(claim: dict[str, Any], n_seeds: int) -> str:
+    """For an inconclusive claim: about how many training seeds would make its interval decisive.
+
+    The interval's half-width shrinks about as 1/sqrt(seeds); a claim is decided once the interval
+    fits between zero and the paper's effect (or inside the margin). A rough guide, not a power analysis.
+    """
+    if claim["verdict"] != INCONCLUSIVE:
+        return ""
+    ci, value = claim["ci95"], claim["value"]
+    if ci and isinstance(ci[0], list):
+        return "more training seeds, until each difference's interval excludes zero or the paper's difference"
+    if value is None or not all(map(math.isfinite, ci)):
+        return "runs long enough for every seed to pass the threshold"
+    half = (ci[1] - ci[0]) / 2
+    if claim["id"] == "C3":
+        room = EQUIVALENCE_MARGIN - abs(value)
+    else:
+        room = abs(claim.get("paper_effect") or 0.0) / 2
+    if room <= 0 or half <= 0:
+        return "more training seeds"
+    need = math.ceil(n_seeds * (half / room) ** 2)
+    return f"about {need} training seeds (now {n_seeds}; half-width {half:.1f}, needs < {room:.1f})"
+
+
+def _size_note(verdict: str, hi: float, paper: float) -> str:
+    if verdict == CONFIRMED and hi < paper:
+        return f"the direction holds; the effect is smaller than the paper's {paper:.1f} pp"
+    return ""
+
+
+def _steps_claim(res: FolderResults) -> dict[str, Any]:
+    steps = np.array([steps_to_success(res.curves[run]) for run in res.runs("e2e")])
+    budget = max(float(np.nanmax(res.curves[run]["step"])) for run in res.runs("e2e"))
+    paper = E2E_STEPS_TO_HIGH_SUCCESS
+    low, high = paper / STEPS_FACTOR, paper * STEPS_FACTOR
+    rule = f"interval inside {low / 1e6:.0f}M..{high / 1e6:.0f}M steps: confirmed; wholly outside: refuted"
+    text = f"E2E needs about {paper / 1e6:.0f}M steps to pass {100 * E2E_TRAINING_SUCCESS:.0f} % rolling success"
+    runs = ", ".join("never" if math.isinf(s) else f"{s / 1e6:.2f}M" for s in steps)
+    if np.isinf(steps).any():
+        reached = int(np.isfinite(steps).sum())
+        # A run that never passes needs more than its budget: only a lower bound is known.
+        verdict = REFUTED if budget >= high and reached == 0 else INCONCLUSIVE
+        return _claim("C0", text, f"about {paper / 1e6:.0f}M", f"{reached} of {len(steps)} runs within "
+                      f"{budget / 1e6:.2f}M steps (runs: {runs})", [math.nan, math.nan], verdict, rule)
+    mean, lo, hi = bootstrap_mean(steps / 1e6)
+    return _claim("C0", text, f"about {paper / 1e6:.0f}M", f"{mean:.2f}M steps (runs: {runs})", [lo, hi],
+                  within(lo * 1e6, hi * 1e6, low, high), rule, mean)
+
+
+def _order_claim(res: FolderResults) -> dict[str, Any]:
+    def rate(m: str) -> np.ndarray:  # per seed: mean violation over the properties and the best models
+        return np.array([100 * np.mean([r["estimate"] for r in res.verify[run]]) for run in res.runs(m)])
+
+    paper = {m: TABLE2[m]["mean"][0] for m in ("tol", "ft", "e2e")}
+    a, a_lo, a_hi = bootstrap_diff(rate("ft"), rate("tol"))
+    b, b_lo, b_hi = bootstrap_diff(rate("e2e"), rate("ft"))
+    parts = [directional(a_lo, a_hi, paper["ft"] - paper["tol"]), directional(b_lo, b_hi, paper["e2e"] - paper["ft"])]
+    verdict = CONFIRMED if parts == [CONFIRMED] * 2 else (REFUTED if REFUTED in parts else INCONCLUSIVE)
+    return _claim(
+        "C4", "Violation rate ToL < FT < E2E over the paper's input box (Table 2)",
+        f"FT - ToL = {paper['ft'] - paper['tol']:.2f} pp, E2E - FT = {paper['e2e'] - paper['ft']:.2f} pp",
+        f"FT - ToL = {a:.2f} pp, E2E - FT = {b:.2f} pp", [[a_lo, a_hi], [b_lo, b_hi]], verdict,
+        "both differences above 0: confirmed; either below the paper's difference: refuted", [a, b],
+        f"parts: {parts[0]}, {parts[1]}")

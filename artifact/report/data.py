@@ -1,0 +1,83 @@
+"""Reading one results folder: training curves, evaluation summaries, verification rows, step records."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
+
+
+def run_name(method: str, seed: int) -> str:
+    """The folder name of one training run, e.g. "tol-s0"."""
+    return f"{method}-s{seed}"
+
+
+@dataclass(frozen=True)
+class FolderResults:
+    """Everything the report reads from one results folder, by run name."""
+
+    out: Path
+    """The results folder."""
+    profile: dict[str, Any]
+    """The profile the folder was made with (Profile.as_dict())."""
+    curves: dict[str, dict[str, np.ndarray]]
+    """runs/<run>/metrics.csv as columns (CURVE_KEYS)."""
+    evals: dict[str, dict[str, dict[str, Any]]]
+    """eval/<run>/summary.json rows, by room."""
+    verify: dict[str, list[dict[str, Any]]]
+    """verify/<run>.json rows (one per model and property)."""
+    records: list[dict[str, Any]]
+    """steps/**/*.json: the pipeline's step records (times)."""
+
+    @property
+    def methods(self) -> list[str]:
+        return list(self.profile["methods"])
+
+    @property
+    def rooms(self) -> list[str]:
+        return list(self.profile["eval_rooms"])
+
+    @property
+    def unseen(self) -> list[str]:
+        return [r for r in self.rooms if r != "finalEnv"]
+
+    def runs(self, method: str) -> list[str]:
+        return [run_name(method, s) for s in self.profile["train_seeds"]]
+
+    def per_seed(self, key: str, method: str, room: str) -> np.ndarray:
+        """One evaluation number per training seed, e.g. key="collision_rate"."""
+        return np.array([self.evals[run][room][key] for run in self.runs(method)], float)
+
+    def unseen_mean(self, key: str, method: str) -> np.ndarray:
+        """Per seed: the mean of `key` over the unseen rooms."""
+        return np.mean(np.stack([self.per_seed(key, method, r) for r in self.unseen]), axis=0)
+
+    def difficulty(self, room: str) -> dict[str, Any]:
+        return self.evals[next(iter(self.evals))][room]
+
+
+def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
+    out = Path(out)
+    runs = [run_name(m, s) for m in profile["methods"] for s in profile["train_seeds"]]
+    return FolderResults(
+        out=out, profile=profile,
+        curves={run: _metrics(out / "runs" / run / "metrics.csv") for run in runs},
+        evals={run: {row["room"]: row for row in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]}
+               for run in runs},
+        verify={run: json.loads((out / "verify" / f"{run}.json").read_text())["rows"] for run in runs},
+        records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
+    )
+
+
+def _metrics(path: Path) -> dict[str, np.ndarray]:
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {key: np.array([float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows])
+            for key in CURVE_KEYS}

@@ -1,0 +1,145 @@
+"""REPORT.md of one results folder: claims with verdicts, Tables 1 and 2, figures, observations, step times."""
+
+from __future__ import annotations
+
+import json
+import math
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenav_recipes.atomic import write_json, write_text
+
+from ..paper_numbers import METHOD_NAMES
+from . import claims as claim_rules
+from .data import FolderResults, load_folder
+from .figures import testing_figure, training_figure
+from .tables import PROPERTIES, table1, table2
+
+CLAIMS_FILE = "claims.json"
+"""tables/claims.json: the claims of one folder, read by the summary across folders."""
+
+
+def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
+    """Write tables/, figures/ and REPORT.md of the results folder `out`; returns what was written."""
+    res = load_folder(Path(out), profile)
+    t1 = table1(res)
+    t2 = table2(res)
+    training_figure(res, _stage_rooms(res))
+    testing_figure(res)
+    claims = claim_rules.measure_claims(res)
+    write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims)})
+    _write_markdown(res, t1, t2, claims, _observations(res, t2))
+    listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
+               for k in ("tables", "figures")}
+    return {**listing, "claims": claims}
+
+
+def _stage_rooms(res: FolderResults) -> dict[str, list[str]]:
+    rooms = {}
+    for m in res.methods:
+        config = json.loads((res.out / "runs" / res.runs(m)[0] / "config.json").read_text())
+        rooms[m] = [s["room"] for s in config["curriculum"]["stages"]]
+    return rooms
+
+
+def _finite(x: Any) -> Any:
+    """JSON has no NaN: an unknown interval end is written as null."""
+    if isinstance(x, float):
+        return None if math.isnan(x) or math.isinf(x) else x
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    return x
+
+
+def format_ci(ci: list) -> str:
+    if ci and isinstance(ci[0], list):
+        return "; ".join(format_ci(c) for c in ci)
+    if not ci or ci[0] is None or (isinstance(ci[0], float) and math.isnan(ci[0])):
+        return "-"
+    return f"[{ci[0]:.1f}, {ci[1]:.1f}]"
+
+
+def _observations(res: FolderResults, t2: dict) -> list[str]:
+    """Plain statements of what the numbers show, beyond the claims."""
+    out = []
+    devs = {m: float(np.nanmean([np.nanmean(res.per_seed("deviation_mean", m, r)) for r in res.unseen]))
+            for m in res.methods}
+    out.append("Mean path deviation (travelled / shortest) in the unseen rooms: "
+               + ", ".join(f"{METHOD_NAMES[m]} {v:.3f}" for m, v in devs.items())
+               + " (the paper: ToL takes longer but safer paths, FT slightly more direct ones).")
+    means = {m: t2[m]["mean"]["mean"] for m in res.methods}
+    out.append("The estimated violation rates over the paper's input box ("
+               + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in means.items())
+               + ") are measured over 53 independent uniform inputs, so most sampled scans are ones no room can "
+               "produce; they are far above the paper's 5-12 %. The order of the means is "
+               + " < ".join(METHOD_NAMES[m] for m in sorted(means, key=means.get)) + ".")
+    return out
+
+
+def _write_markdown(res: FolderResults, t1, t2, claims, observations) -> None:
+    profile, out = res.profile, res.out
+    n_seeds = len(profile["train_seeds"])
+    lines = [
+        f"# Reproduction report — profile `{profile['name']}`", "",
+        "Every number below is computed from the files of this folder (runs/, eval/, verify/, steps/) by "
+        "`artifact reproduce-all`; the paper's numbers are from its text and Tables 1 and 2. Intervals over "
+        f"seeds are 95 % percentile bootstraps over the {n_seeds} training seeds (crude with so few seeds). "
+        "Differences of rates are in percentage points (pp).", "",
+    ]
+    if profile["name"] not in ("paper", "paper-normalised", "released", "authors"):
+        lines += [f"**This is the `{profile['name']}` profile**: training budgets are scaled by the profile "
+                  f"(`{profile['train_profile']}`) and {profile['eval_episodes']} episodes per room and seed are "
+                  "run. It checks that the pipeline works end to end; its verdicts say nothing about the paper's "
+                  "claims. See results/paper/ for the full-scale run.", ""]
+    lines += ["## Claims", "", "| | claim | paper | this reproduction | 95 % CI | verdict |", "|---|---|---|---|---|---|"]
+    for c in claims:
+        verdict = f"**{c['verdict']}**" + (f" ({c['note']})" if c["note"] else "")
+        lines.append(f"| {c['id']} | {c['claim']} | {c['paper']} | {c['effect']} | {format_ci(c['ci95'])} | {verdict} |")
+    lines += ["", "Verdicts: *confirmed* when the interval excludes zero (or the claim's threshold) in the paper's "
+              "direction, *refuted* when it excludes the paper's own effect (or lies wholly outside the claim's "
+              "margin), *inconclusive* otherwise. Per claim: "
+              + "; ".join(f"{c['id']}: {c['rule']}" for c in claims) + ".", ""]
+    open_claims = [c for c in claims if c["verdict"] != claim_rules.CONFIRMED]
+    if open_claims:
+        lines += ["What would settle the claims that are not confirmed:", ""]
+        for c in open_claims:
+            if c["verdict"] == claim_rules.REFUTED:
+                lines.append(f"- {c['id']} is refuted in this condition. Whether it holds in the authors' own world "
+                             "and learner is what the fidelity study tests (results/SUMMARY.md; the differences "
+                             "are listed in docs/fidelity.md).")
+            else:
+                lines.append(f"- {c['id']}: {c['settle']}.")
+        lines.append("")
+    lines += ["## Table 1: collision-rate gain over E2E (pp)", "",
+              (out / "tables" / "table1_collision_gain.md").read_text(), "",
+              "## Table 2: violation rate (%)", "",
+              (out / "tables" / "table2_violation_rate.md").read_text(), "",
+              "The estimate samples the property's input box uniformly: a Clopper-Pearson interval of half-width "
+              f"{100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % per network, "
+              "and ± is the spread between networks. No sound bracket is shown: over a box that is wide in 53 "
+              "dimensions, CROWN's linear relaxations of tanh are flat and its bounds say [0, 100] % for every "
+              "network, and splitting cannot narrow boxes in that many dimensions. The paper's numbers came from "
+              "ProVe's semi-formal mode, which is not sound.", "",
+              "## Figures", "", "![training](figures/training.png)", "",
+              "Training: rolling success in the room of each stage, median over seeds, band = min..max.", "",
+              "![testing](figures/testing.png)", ""]
+    lines += ["## Observations", "", *[f"- {o}" for o in observations], ""]
+    if res.records:
+        lines += ["## Wall time per step (from the step records)", "", "| step | seconds |", "|---|---|",
+                  *[f"| {r['id']} | {r['seconds']:.0f} |" for r in res.records]]
+        ends = [datetime.strptime(r["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for r in res.records]
+        span = max(ends) - min(e - r["seconds"] for e, r in zip(ends, res.records, strict=True))
+        total = sum(r["seconds"] for r in res.records)
+        lines += [f"| **sum of step times** | {total:.0f} ({total / 3600:.2f} h) |",
+                  f"| **wall time, first step start to last step end** | {span:.0f} ({span / 3600:.2f} h) |", ""]
+    lines += ["How this artifact's world and learner differ from the paper's text and the authors' code: "
+              "docs/fidelity.md.", ""]
+    write_text(out / "REPORT.md", "\n".join(lines))
+
+
+__all__ = ["write_report", "PROPERTIES"]
