@@ -233,6 +233,15 @@ def parse_room(data: dict, path: Path) -> RoomSpec:
     grid = _field(spawn, "grid", "spawn.", path)
     if not (isinstance(grid, list) and len(grid) == 2 and all(isinstance(g, int) for g in grid) and grid[0] <= grid[1]):
         raise RoomFileError(f"{path}: field spawn.grid must be two integers [lo, hi] with lo <= hi, got {grid!r}")
+    # The robot and goal cells are tested against the walls and obstacles only; a grid reaching past
+    # the walls would place episodes outside the room, so the whole grid must lie in the interior.
+    hx, hy = interior[0] / 2, interior[1] / 2
+    if not (-hx < grid[0] and grid[1] < hx and -hy < grid[0] and grid[1] < hy):
+        raise RoomFileError(
+            f"{path}: field spawn.grid {grid!r} reaches outside the walls: with walls.interior = "
+            f"[{interior[0]:g}, {interior[1]:g}] every cell must lie strictly inside "
+            f"{-hx:g} < x < {hx:g} and {-hy:g} < y < {hy:g}"
+        )
     goal = _field(data, "goal", "", path)
     goal_size = _numbers(_field(goal, "size", "goal.", path), 2, "goal.size", path, positive=True)
 

@@ -1,10 +1,10 @@
 """SAPIEN scene holding N room slots side by side, each with its own RB-Kairos.
 
 One PhysX system steps all slots at once: a scene step costs about 50 us for 64
-slots, far less than 64 separate scenes. Slots are laid out on a grid far
-enough apart that nothing in one slot can touch or be seen from another (the
-beams are shorter than the spacing). Builds on the CPU PhysX system only, since
-this machine has no rendering device.
+slots, far less than 64 separate scenes. Slots are laid out on a square grid far
+enough apart that nothing in one slot can touch or be seen from another: see
+`slot_spacing`. Builds on the CPU PhysX system only, since this machine has no
+rendering device.
 """
 
 from __future__ import annotations
@@ -23,7 +23,9 @@ import sapien.physx as px  # noqa: E402
 from .room import RoomSpec  # noqa: E402
 
 URDF_PATH = Path(__file__).parent / "rb_kairos.urdf"
-SLOT_SPACING = 80.0  # m; room outer size is 52 m, beams are 15 m long
+# Smallest distance between slot origins, m. The shipped rooms (52 m outside, 15 m beams) need 67 m;
+# every world whose rooms fit keeps exactly this spacing, so their slots sit where they always did.
+SLOT_SPACING = 80.0
 LIDAR_HEIGHT = 0.58  # m above the floor (the build's 0.59 m mount on a root that sinks 0.07 m)
 _DRIVE_DAMPING = 1e6  # joint velocity drives: stiff enough to track a target within one step
 
@@ -42,7 +44,9 @@ class Slot:
 class RoomScene:
     """A SAPIEN scene with one RB-Kairos in each of N rooms."""
 
-    def __init__(self, rooms: list[RoomSpec], timestep: float):
+    def __init__(self, rooms: list[RoomSpec], timestep: float, beam_range: float):
+        """`beam_range`: the longest lidar beam (m), which sets how far apart the slots must be."""
+        self.spacing = slot_spacing(rooms, beam_range)
         self.system = px.PhysxCpuSystem()
         self.scene = sapien.Scene([self.system])
         self.scene.set_timestep(timestep)
@@ -51,7 +55,7 @@ class RoomScene:
         self._wall_components: set = set()
         side = math.ceil(math.sqrt(len(rooms)))
         for k, room in enumerate(rooms):
-            origin = np.array([(k % side) * SLOT_SPACING, (k // side) * SLOT_SPACING, 0.0])
+            origin = np.array([(k % side) * self.spacing, (k // side) * self.spacing, 0.0])
             self._build_room(k, room, origin)
             robot = self._build_robot(k, origin)
             body = robot.get_links()[-1]
@@ -112,6 +116,22 @@ class RoomScene:
             if any(p.separation < 1e-3 for p in c.points):
                 touching.append((self._slot_of_robot[id(robot)], other in self._sphere_components))
         return touching
+
+
+def slot_spacing(rooms: list[RoomSpec], beam_range: float) -> float:
+    """Distance between neighbouring slot origins (m) for a world of `rooms`.
+
+    Each room is centred on its slot origin and nothing of it (walls, obstacles, a robot inside)
+    reaches past its outer half-size h = max(interior) / 2 + wall thickness. Two neighbours are
+    then at least spacing - 2 h_max apart, and a beam, which starts inside its own room and is at
+    most `beam_range` long, cannot reach the other room when that gap is at least `beam_range`.
+    Bodies are far further apart than PhysX's contact offset. The result is SLOT_SPACING unless
+    a room needs more, then rounded up to a whole metre.
+    """
+    if not beam_range > 0 or not math.isfinite(beam_range):
+        raise ValueError(f"beam_range must be a positive finite number of metres, got {beam_range!r}")
+    half = max((max(r.interior) / 2 + r.wall_thickness for r in rooms), default=0.0)
+    return max(SLOT_SPACING, float(math.ceil(2 * half + beam_range)))
 
 
 def _quat_z(yaw: float) -> list[float]:

@@ -30,21 +30,29 @@ class Spawn:
 
 
 def draw_spawn(room: RoomSpec, rng: np.random.Generator) -> Spawn:
-    """Draw a valid robot pose and goal for `room`; the draw depends only on `rng`."""
+    """Draw a valid robot pose and goal for `room`; the draw depends only on `rng`.
+
+    Raises RuntimeError when no valid robot pose, or no goal tile clear of the robot, turns up in
+    10,000 draws: the room's spawn grid has (almost) no room for an episode.
+    """
     robot_cells, goal_cells = room.candidate_cells, room.goal_cells
     for _ in range(_MAX_TRIES):
         x, y = robot_cells[rng.integers(len(robot_cells))]
         yaw = float(rng.uniform(-math.pi, math.pi))
         if room.robot_fits(x, y, yaw):
             break
-    else:  # pragma: no cover - the room loader guarantees candidate cells
-        raise RuntimeError(f"room {room.name}: no valid robot spawn after {_MAX_TRIES} draws")
+    else:
+        raise RuntimeError(f"room {room.name} ({room.source or 'no file'}): no robot pose on the spawn grid "
+                           f"where the robot touches nothing after {_MAX_TRIES} draws; widen field spawn.grid "
+                           "or clear the floor")
     footprint = robot_footprint(x, y, yaw)
-    gx, gy = goal_cells[0]
+    half_x, half_y = room.goal_size[0] / 2, room.goal_size[1] / 2
     for _ in range(_MAX_TRIES):
         gx, gy = goal_cells[rng.integers(len(goal_cells))]
-        half_x, half_y = room.goal_size[0] / 2, room.goal_size[1] / 2
         tile = (gx - half_x, gy - half_y, gx + half_x, gy + half_y)
         if not footprint.intersects(box(*tile)):
             break
+    else:
+        raise RuntimeError(f"room {room.name} ({room.source or 'no file'}): no goal cell clear of the robot at "
+                           f"({x:g}, {y:g}) after {_MAX_TRIES} draws; widen field spawn.grid")
     return Spawn((float(x), float(y), yaw), (float(gx), float(gy)))

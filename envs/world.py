@@ -43,7 +43,8 @@ class NavWorld:
         self.n = len(self.rooms)
         self.preset = preset
         self.lidar = lidar
-        self.scene = RoomScene(self.rooms, preset.control_period / preset.physics_substeps)
+        self.scene = RoomScene(self.rooms, preset.control_period / preset.physics_substeps,
+                               beam_range=preset.sensor.max_range)
         sensor = preset.sensor
         self.beam_angles = np.radians(np.asarray(sensor.beam_angles_deg, np.float64))
         self.caster = LidarCaster.from_scene(
