@@ -2,24 +2,123 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from .preset import Preset, get_preset
-from .room import RoomSpec, get_room
+from .preset import PRESETS, Preset, get_preset
+from .room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec, get_room
+from .scene import LIDAR_HEIGHT
 from .spawn import Spawn
 from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
+
+
+def positive_int(name: str, value: Any) -> int:
+    """`value` as an int when it is a whole number >= 1; otherwise a ValueError naming `name`."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
 
 
 class SafeNavEnv(gym.Env):
     """Mapless navigation of an RB-Kairos in one room of the paper.
 
-    Observation: the preset's layout (53 floats). Action: Discrete(6), the preset's
-    action table. info: success, collision, truncated, path_length (m travelled),
-    shortest_path (m, obstacle-aware, start to goal), goal_distance (m).
+    ## Description
+
+    A holonomic RB-Kairos base drives on the floor of one room: four border walls
+    around a free interior (48 x 48 m in the shipped rooms, walls 2 m thick and 5 m
+    high), box obstacles and, in the test rooms, two spheres. It must reach a goal
+    tile (1 x 1 m in the shipped rooms) without touching anything. It has no map: it
+    senses the room through a planar lidar mounted {lidar_height} m above the floor,
+    whose beams hit the boxes, walls and spheres, and the goal through its direction
+    and distance. The room is a SAPIEN (PhysX) scene; the base's x, y and yaw joints
+    follow the action's velocity through stiff velocity drives, so a wall or obstacle
+    stops it physically.
+
+    Everything that is not the room comes from the preset (`safenav.preset`); the
+    shipped presets, described below, are {preset_names}. Angles: robot frame,
+    0 = straight ahead, positive = counter-clockwise (towards the robot's left).
+
+    ## Action Space
+
+    `Discrete({n_actions})`. Each action sets a body-frame velocity that is held for one control
+    period, then the next action is read.
+
+    {actions}
+
+    ## Observation Space
+
+    `Box` of float32 ({obs_size} values), bounds from the preset's layout. The beams read the
+    distance to the first box, wall or sphere they hit, divided by the beam length
+    (1 = nothing within reach).
+
+    {observations}
+
+    ## Rewards
+
+    On reaching the goal, the reach reward; on a collision, the crash reward;
+    otherwise psi x (d_prev - d), the decrease of the straight-line distance d (m)
+    from the robot's centre to the goal's centre over the step.
+
+    {rewards}
+
+    ## Starting State
+
+    `reset()` draws the robot's centre from the integer cells of the room's spawn
+    grid (-20..19 on both axes in the shipped rooms) and its heading uniformly in
+    [-pi, pi), redrawing both until its real {robot_size} m collider touches nothing;
+    then the goal tile's centre from the cells where the tile touches nothing,
+    redrawing it until it does not lie under the robot. The draw uses the env's `np_random`, so
+    `reset(seed=s)` starts the same episode every time. `options={{"spawn": Spawn(...)}}`
+    (`safenav.spawn.Spawn`) starts from a given pose and goal instead.
+
+    ## Episode End
+
+    1. Termination (success): the robot's collider touches the goal tile.
+    2. Termination (collision): the robot touches a wall or a box, or a sphere
+       where the preset counts spheres as collisions (see above).
+    3. Truncation: the step limit, `max_steps` (see above), is reached.
+
+    A step after the episode ended, or before the first `reset()`, raises RuntimeError.
+
+    `info` holds: `success`, `collision`, `truncated` (bool, the episode's outcome),
+    `path_length` (m travelled this episode), `shortest_path` (m, the shortest
+    obstacle-aware path from start to goal for a disc of the robot's half-width) and
+    `goal_distance` (m, straight line from the robot's centre to the goal's).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    env = gym.make("safenav:SafeNav/FinalEnv-v0", preset="paper", max_steps=None,
+                   lidar="fast", render_mode=None)
+    ```
+
+    - `room`: a shipped room's name (e.g. "finalEnv"), a room file (`*.toml`) or a
+      `RoomSpec`; each Gymnasium id fixes a shipped room.
+    - `preset`: a shipped preset's name ({preset_names}) or a `Preset`.
+    - `max_steps`: the step limit, a positive integer; None keeps the preset's.
+    - `lidar`: "fast" (a compiled caster over the room's shapes) or "physx" (one PhysX
+      raycast per beam, the reference it is tested against).
+    - `render_mode`: None or "rgb_array" (a top-down picture of the room, the robot,
+      its beams and the goal). `metadata["render_fps"]` is one frame per step:
+      {render_fps}.
+
+    `close()` releases the scene; a step, reset or render after it raises RuntimeError.
+    `copy.deepcopy(env)` and `pickle` rebuild the env from its constructor arguments
+    (the room travels as its parsed `RoomSpec`, so no room file is needed where it is
+    unpickled) and carry over `np_random`'s state and `spec`, so the copy's next
+    `reset()` starts the episode the original's would. The episode in progress is not
+    copied: call `reset()` on the copy first. This is what `AsyncVectorEnv` and Ray
+    workers rely on.
+
+    ## Version History
+
+    - v0: initial version.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -29,31 +128,55 @@ class SafeNavEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.room = room if isinstance(room, RoomSpec) else get_room(room)
-        self.preset = preset if isinstance(preset, Preset) else get_preset(preset)
-        if max_steps is not None:
-            self.preset = replace(self.preset, max_steps=int(max_steps))
+        base = preset if isinstance(preset, Preset) else get_preset(preset)
+        self.preset = base if max_steps is None else replace(base, max_steps=positive_int("max_steps", max_steps))
+        # What a copy is rebuilt from (see __getstate__).
+        self._init_args = {"room": self.room, "preset": base, "render_mode": render_mode, "lidar": lidar,
+                           "max_steps": max_steps}
+        self.metadata = {**type(self).metadata, "render_fps": _frames_per_second(self.preset)}
         self.render_mode = render_mode
-        self.world = NavWorld([self.room], self.preset, lidar=lidar)
+        self.world: NavWorld | None = NavWorld([self.room], self.preset, lidar=lidar)
         lo, hi = self.preset.sensor.obs_bounds()
         self.observation_space = gym.spaces.Box(np.array(lo, np.float32), np.array(hi, np.float32))
         self.action_space = gym.spaces.Discrete(self.preset.n_actions)
-        self._rng_spawn: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        world = self._open_world()
         super().reset(seed=seed)
         spawn = (options or {}).get("spawn")
         if spawn is not None and not isinstance(spawn, Spawn):
             raise TypeError(f"options['spawn'] must be a safenav.spawn.Spawn, got {type(spawn).__name__}")
-        self.world.reset_slots(np.array([0]), rngs=[self.np_random], spawns=[spawn] if spawn else None)
-        return self.world.observe(np.array([0]))[0].copy(), self._info()
+        world.reset_slots(np.array([0]), rngs=[self.np_random], spawns=[spawn] if spawn else None)
+        return world.observe(np.array([0]))[0].copy(), self._info()
 
     def step(self, action):
+        world = self._open_world()
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an integer in 0..{self.action_space.n - 1}, got {action!r}")
-        if self.world.needs_reset[0]:
+        if world.needs_reset[0]:
             raise RuntimeError("step() called after the episode ended (or before reset()): call reset() first")
-        r = self.world.step(np.array([int(action)]))
+        r = world.step(np.array([int(action)]))
         return r.obs[0], float(r.reward[0]), bool(r.terminated[0]), bool(r.truncated[0]), self._info()
+
+    def close(self) -> None:
+        """Release the SAPIEN scene; the env cannot step or reset afterwards."""
+        self.world = None
+        super().close()
+
+    def _open_world(self) -> NavWorld:
+        if self.world is None:
+            raise RuntimeError("this SafeNavEnv is closed: make a new one (or copy.deepcopy one before closing it)")
+        return self.world
+
+    # A copy is the env rebuilt from its arguments: a SAPIEN scene cannot be pickled or copied.
+    def __getstate__(self) -> dict[str, Any]:
+        return {"init_args": self._init_args, "np_random": self._np_random,
+                "np_random_seed": self._np_random_seed, "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state["init_args"])
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self.spec = state["spec"]
 
     def _info(self) -> dict[str, Any]:
         w = self.world
@@ -67,10 +190,87 @@ class SafeNavEnv(gym.Env):
         }
 
     def render(self):
+        world = self._open_world()
         if self.render_mode != "rgb_array":
             return None
         from .render import draw_room
 
-        dist, _ = self.world.scan()
-        return draw_room(self.room, pose=self.world.pose[0], goal=self.world.goal[0],
-                         beams=(self.world.beam_angles, dist[0]))
+        dist, _ = world.scan()
+        return draw_room(self.room, pose=world.pose[0], goal=world.goal[0],
+                         beams=(world.beam_angles, dist[0]))
+
+
+def _frames_per_second(preset: Preset) -> int:
+    return round(1.0 / preset.control_period)
+
+
+# -- the preset-dependent parts of the class docstring, written from the presets themselves ---------
+
+
+def _g(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def _beams(p: Preset) -> str:
+    angles = p.sensor.beam_angles_deg
+    n = len(angles)
+    if all(math.isclose(a, i * 360.0 / n) for i, a in enumerate(angles)):
+        return f"{n} beams, beam i at i x 360/{n} deg (every {_g(360 / n)} deg, beam 0 straight ahead)"
+    return f"{n} beams at " + ", ".join(_g(a) for a in angles) + " deg, in this order"
+
+
+def _doc_actions(p: Preset) -> str:
+    rows = [f"`{p.name}` (control period {_g(p.control_period)} s, {p.physics_substeps} PhysX step(s) per step):",
+            "", "| Num | Action | forward (m/s) | left (m/s) | turn (deg/s) |", "|---|---|---|---|---|"]
+    rows += [f"| {i} | {a.name} | {_g(a.forward)} | {_g(a.left)} | {_g(math.degrees(a.turn))} |"
+             for i, a in enumerate(p.actions)]
+    return "\n".join(rows)
+
+
+def _doc_observations(p: Preset) -> str:
+    s = p.sensor
+    lo, hi = s.obs_bounds()
+    nb = s.n_beams
+    if s.values_per_beam == 1:
+        beams = f"| 0..{nb - 1} | range of beam i / {_g(s.max_range)} m | 0 | 1 |"
+    else:
+        beams = (f"| 3i, 3i+1, 3i+2 (i = 0..{nb - 1}) | beam i: hit a wall or box (1/0), hit nothing (1/0), "
+                 f"range / {_g(s.max_range)} m (a sphere reads 0, 0, range) | 0 | 1 |")
+    angle = ("(angle / 180 + 1) / 2, 0.5 = ahead" if s.goal_angle_encoding == "unit"
+             else "angle / 180, 0 = ahead")
+    return "\n".join([
+        f"`{p.name}`: {_beams(p)}.", "",
+        "| Num | Observation | Min | Max |", "|---|---|---|---|", beams,
+        f"| {s.goal_angle_index} | goal direction (deg): {angle} | {_g(lo[s.goal_angle_index])} | "
+        f"{_g(hi[s.goal_angle_index])} |",
+        f"| {s.goal_distance_index} | goal distance / {_g(s.goal_distance_scale)} m, clipped | "
+        f"{_g(lo[s.goal_distance_index])} | {_g(hi[s.goal_distance_index])} |",
+    ])
+
+
+def _doc_rewards(p: Preset) -> str:
+    r = p.reward
+    spheres = "end the episode as collisions" if p.spheres_end_episode else "stop the robot but end nothing"
+    return (f"- `{p.name}`: reach {_g(r.reach)}, crash {_g(r.crash)}, psi = {_g(r.progress_scale)} per metre; "
+            f"spheres {spheres}; step limit {p.max_steps} steps ({_g(p.max_steps * p.control_period)} s).")
+
+
+def _indent(text: str) -> str:
+    return text.replace("\n", "\n    ").replace("\n    \n", "\n\n")
+
+
+def _presets_doc(part) -> str:
+    return _indent("\n\n".join(part(p) for p in PRESETS.values()))
+
+
+SafeNavEnv.__doc__ = SafeNavEnv.__doc__.format(
+    lidar_height=_g(LIDAR_HEIGHT),
+    robot_size=f"{ROBOT_WIDTH:.3f} x {ROBOT_LENGTH:.3f}",
+    n_actions=" or ".join(sorted({str(p.n_actions) for p in PRESETS.values()})),
+    obs_size=" or ".join(sorted({str(p.sensor.obs_size) for p in PRESETS.values()})),
+    preset_names=", ".join(f"`{name}`" for name in PRESETS),
+    actions=_presets_doc(_doc_actions),
+    observations=_presets_doc(_doc_observations),
+    rewards=_indent("\n".join(_doc_rewards(p) for p in PRESETS.values())),
+    render_fps=", ".join(f"{_frames_per_second(p)} for `{p.name}`" for p in PRESETS.values()),
+)

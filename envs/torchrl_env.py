@@ -4,7 +4,9 @@ batch_size = [N]; every slot may hold a different room. Keys: "observation"
 (N, 53) float32, "action" (N,) int64 (Categorical), "reward" (N, 1), "done",
 "terminated", "truncated", "success", "collision" (N, 1) bool, and
 "path_length", "shortest_path" (N, 1) float32. Slots whose episode ended are
-reset through the standard "_reset" mask (the collectors do this).
+reset through the standard "_reset" mask (the collectors do this). An action is
+an integer index (a float tensor only when its values are whole numbers); `close()`
+releases the scene, after which a step or reset raises RuntimeError.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .gym_env import positive_int
 from .preset import Preset, get_preset
 from .room import RoomSpec, get_room
 from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
@@ -28,17 +31,21 @@ class SafeNavBatchEnv(EnvBase):
     def __init__(self, rooms: str | RoomSpec | list, num_envs: int | None = None,
                  preset: str | Preset = "paper", seed: int = 0, lidar: str = "fast",
                  shortest_paths: bool = True, max_steps: int | None = None):
+        if num_envs is not None:
+            num_envs = positive_int("num_envs", num_envs)
         if not isinstance(rooms, list):
             rooms = [rooms] * (num_envs or 1)
+        elif not rooms:
+            raise ValueError("rooms must hold at least one room, got an empty list")
         elif num_envs is not None and num_envs != len(rooms):
             raise ValueError(f"num_envs={num_envs} but {len(rooms)} rooms were given")
         specs = [r if isinstance(r, RoomSpec) else get_room(r) for r in rooms]
         self.preset = preset if isinstance(preset, Preset) else get_preset(preset)
         if max_steps is not None:
-            self.preset = replace(self.preset, max_steps=int(max_steps))
+            self.preset = replace(self.preset, max_steps=positive_int("max_steps", max_steps))
         n = len(specs)
         super().__init__(batch_size=torch.Size([n]), device="cpu")
-        self.world = NavWorld(specs, self.preset, lidar=lidar, shortest_paths=shortest_paths)
+        self.world: NavWorld | None = NavWorld(specs, self.preset, lidar=lidar, shortest_paths=shortest_paths)
         lo, hi = self.preset.sensor.obs_bounds()
         flag = Categorical(2, shape=(n, 1), dtype=torch.bool)
         self.observation_spec = Composite(
@@ -57,7 +64,7 @@ class SafeNavBatchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self._seed_value = 0 if seed is None else int(seed)
-        self._rngs = [np.random.default_rng([self._seed_value, k]) for k in range(self.world.n)]
+        self._rngs = [np.random.default_rng([self._seed_value, k]) for k in range(self.batch_size[0])]
 
     def rng_state(self) -> list[dict]:
         """Spawn generators' state, for checkpoints that must resume bit for bit."""
@@ -67,8 +74,18 @@ class SafeNavBatchEnv(EnvBase):
         for r, s in zip(self._rngs, state, strict=True):
             r.bit_generator.state = s
 
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        """Release the SAPIEN scene; the env cannot step or reset afterwards."""
+        self.world = None
+        super().close(raise_if_closed=raise_if_closed)
+
+    def _open_world(self) -> NavWorld:
+        if self.world is None:
+            raise RuntimeError("this SafeNavBatchEnv is closed: make a new one")
+        return self.world
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        n = self.world.n
+        n = self._open_world().n
         mask = None if tensordict is None else tensordict.get("_reset", None)
         slots = np.arange(n) if mask is None else np.flatnonzero(mask.reshape(n).numpy())
         if len(slots):
@@ -77,11 +94,29 @@ class SafeNavBatchEnv(EnvBase):
         return self._output(self.world.observe(slots), reward=None)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        world = self._open_world()
         action = tensordict.get("action")
-        if action.shape != (self.world.n,):
-            raise ValueError(f"action must have shape ({self.world.n},), got {tuple(action.shape)}")
-        r = self.world.step(action.numpy().astype(np.int64))
+        if action.shape != (world.n,):
+            raise ValueError(f"action must have shape ({world.n},), got {tuple(action.shape)}")
+        r = world.step(self._action_indices(action))
         return self._output(r.obs, reward=r.reward)
+
+    def _action_indices(self, action: torch.Tensor) -> np.ndarray:
+        """The actions as int64 indices. A float tensor is taken when every value is a whole number
+        (2.0 is action 2, exactly); 1.7, NaN or one out of range is refused, never truncated."""
+        a = action.detach().cpu().numpy()
+        n = self.preset.n_actions
+        if np.issubdtype(a.dtype, np.floating):
+            whole = np.isfinite(a) & (a == np.round(a))
+            ok = bool(whole.all())
+        else:
+            ok = np.issubdtype(a.dtype, np.integer)
+        if ok:
+            a = a.astype(np.int64)
+            ok = bool((a >= 0).all() and (a < n).all())
+        if not ok:
+            raise ValueError(f"action must hold integers in 0..{n - 1}, got {action.tolist()}")
+        return a
 
     def _output(self, obs: np.ndarray, reward) -> TensorDict:
         w, n = self.world, self.world.n
