@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 
@@ -87,6 +87,13 @@ class RoomSpec:
     """Sphere obstacles."""
     source: str = ""
     """File the room was read from."""
+
+    # Pickles and copies carry the fields only; the cached geometry is rebuilt where it is needed.
+    def __getstate__(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)  # frozen: no __setattr__
 
     # -- geometry -------------------------------------------------------------
 
