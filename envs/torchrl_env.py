@@ -81,7 +81,8 @@ class SafeNavBatchEnv(EnvBase):
 
     def _open_world(self) -> NavWorld:
         if self.world is None:
-            raise RuntimeError("this SafeNavBatchEnv is closed: make a new one")
+            raise RuntimeError("this SafeNavBatchEnv is closed (a TorchRL Collector closes its env once its "
+                               "frames are done): make a new one")
         return self.world
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -49,6 +49,11 @@ class ResumableEnv(SafeNavBatchEnv):
 
     _pending: dict | None = None
 
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        # A Collector closes its env once its frames are done, but training still saves this stage's
+        # episodes after that; the env is dropped with its stage instead, and the scene with it.
+        self.is_closed = True
+
     def episode_state(self) -> dict:
         """Everything that decides the future of the running episodes, as plain arrays."""
         w = self.world

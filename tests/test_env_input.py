@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from torchrl.collectors import Collector
 
 from safenav.gym_env import SafeNavEnv
 from safenav.preset import PAPER, PRESETS, RELEASED
@@ -222,6 +223,15 @@ def test_a_closed_torchrl_env_releases_its_scene_and_refuses_to_run():
     td["action"] = torch.zeros(2, dtype=torch.int64)
     with pytest.raises(RuntimeError, match="SafeNavBatchEnv is closed"):
         env.step(td)
+
+
+def test_a_collector_closes_its_env_when_its_frames_are_done():
+    env = SafeNavBatchEnv("baseEnv", num_envs=2, seed=0, shortest_paths=False)
+    collector = Collector(env, policy=None, frames_per_batch=20, total_frames=40)
+    assert sum(batch.numel() for batch in collector) == 40
+    collector.shutdown()
+    with pytest.raises(RuntimeError, match="SafeNavBatchEnv is closed .*Collector"):
+        env.rollout(3)
 
 
 # -- copies ---------------------------------------------------------------------------------------
