@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import box
 
-from .room import RoomSpec, robot_footprint
+from .room import RoomFileError, RoomSpec, robot_footprint
 
 _MAX_TRIES = 10_000
 
@@ -32,8 +32,9 @@ class Spawn:
 def draw_spawn(room: RoomSpec, rng: np.random.Generator) -> Spawn:
     """Draw a valid robot pose and goal for `room`; the draw depends only on `rng`.
 
-    Raises RuntimeError when no valid robot pose, or no goal tile clear of the robot, turns up in
-    10,000 draws: the room's spawn grid has (almost) no room for an episode.
+    Raises RoomFileError (naming the room's file and its spawn grid) when no valid robot pose, or no
+    goal tile clear of the robot, turns up in 10,000 draws: the grid leaves (almost) no room for an
+    episode.
     """
     robot_cells, goal_cells = room.candidate_cells, room.goal_cells
     for _ in range(_MAX_TRIES):
@@ -42,9 +43,8 @@ def draw_spawn(room: RoomSpec, rng: np.random.Generator) -> Spawn:
         if room.robot_fits(x, y, yaw):
             break
     else:
-        raise RuntimeError(f"room {room.name} ({room.source or 'no file'}): no robot pose on the spawn grid "
-                           f"where the robot touches nothing after {_MAX_TRIES} draws; widen field spawn.grid "
-                           "or clear the floor")
+        raise RoomFileError(f"{room.source or room.name}: field spawn.grid: no cell and heading where the robot "
+                            f"touches nothing in {_MAX_TRIES} draws; widen the grid or clear the floor")
     footprint = robot_footprint(x, y, yaw)
     half_x, half_y = room.goal_size[0] / 2, room.goal_size[1] / 2
     for _ in range(_MAX_TRIES):
@@ -53,6 +53,6 @@ def draw_spawn(room: RoomSpec, rng: np.random.Generator) -> Spawn:
         if not footprint.intersects(box(*tile)):
             break
     else:
-        raise RuntimeError(f"room {room.name} ({room.source or 'no file'}): no goal cell clear of the robot at "
-                           f"({x:g}, {y:g}) after {_MAX_TRIES} draws; widen field spawn.grid")
+        raise RoomFileError(f"{room.source or room.name}: field spawn.grid: no goal cell clear of the robot at "
+                            f"({x:g}, {y:g}) in {_MAX_TRIES} draws; widen the grid or clear the floor")
     return Spawn((float(x), float(y), yaw), (float(gx), float(gy)))

@@ -129,11 +129,11 @@ def test_a_spawn_grid_up_to_the_walls_keeps_every_episode_inside(tmp_path):
 def test_both_spawn_loops_raise_when_nothing_fits(tmp_path):
     # 0.8 m square: the robot's centre disc fits on cell (0, 0), its 0.93 m collider at no heading.
     tight = load_room(_room_file(tmp_path, "tight", interior=(0.8, 0.8), grid=(0, 0), goal=(0.5, 0.5), boxes=()))
-    with pytest.raises(RuntimeError, match=r"room tight .*tight\.toml.*no robot pose .* 10000 draws"):
+    with pytest.raises(RoomFileError, match=r"tight\.toml: field spawn\.grid: no cell and heading .* 10000 draws"):
         draw_spawn(tight, np.random.default_rng(0))
     # 2 m square, one cell: the robot fits, but the only goal cell lies under it.
     one_cell = load_room(_room_file(tmp_path, "one_cell", interior=(2.0, 2.0), grid=(0, 0), boxes=()))
-    with pytest.raises(RuntimeError, match=r"room one_cell .*no goal cell clear of the robot"):
+    with pytest.raises(RoomFileError, match=r"one_cell\.toml: field spawn\.grid: no goal cell clear of the robot"):
         SafeNavEnv(one_cell).reset(seed=0)
 
 
@@ -313,6 +313,7 @@ def test_the_docstring_states_what_the_env_does(name):
     p = env.preset
     assert env.metadata["render_fps"] == {"paper": 10, "released": 50}.get(name, round(1 / p.control_period))
     assert f"{env.metadata['render_fps']} for `{name}`" in doc
+    assert gym.make("SafeNav/BaseEnv-v0", preset=name).metadata["render_fps"] == env.metadata["render_fps"]
     # Rewards line: reach, crash, psi per metre and the step limit.
     m = re.search(rf"- `{name}`: reach (\S+), crash (\S+), psi = (\S+) per metre; .* step limit (\d+) steps", doc)
     reach, crash, psi, limit = float(m[1]), float(m[2]), float(m[3]), int(m[4])
