@@ -12,16 +12,13 @@ of the last stage by rolling success), and done.json, written last.
 from __future__ import annotations
 
 import argparse
-import ast
 import hashlib
-import inspect
 import json
 import logging
 import math
 import os
-import textwrap
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +29,15 @@ from safenav.preset import get_preset
 
 from .atomic import write_json
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .curriculum import METHODS, PROFILES, Curriculum, load_curriculum
+from .curriculum import METHODS, PROFILES, Curriculum, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
+from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
+    ConfigError,
+    TrainConfig,
+    _bool,
+    _field_docs,
+    add_arguments,
+    config_from_args,
+)
 from .train_logging import EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
     ResumableEnv,
@@ -46,79 +51,6 @@ from .utils_ppo import (
 
 N_BEST = 5
 logging.getLogger("torchrl").setLevel(logging.WARNING)  # its buffer-initialised INFO lines are noise here
-
-
-class ConfigError(ValueError):
-    """A training configuration that cannot be run; the message names the field."""
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that decides a training run's result (all but `out` go into its hash)."""
-
-    method: str = "e2e"
-    """Curriculum: "e2e", "tol", "ft", or the path of a curriculum .toml file."""
-    seed: int = 0
-    """Seeds the network initialisation, the action sampling and the spawns."""
-    profile: str = "quick"
-    """Budget scale: "paper" (6M steps in all) or "quick" (1/100, rounded to whole batches)."""
-    preset: str = "paper"
-    """Agent preset: "paper" (3x64 network) or "released" (the authors' build, 2x64)."""
-    num_envs: int = 60
-    """Rooms stepped together in one process; must divide frames_per_batch."""
-    frames_per_batch: int = 6000
-    """Environment steps per PPO update (paper: an update every 6000 steps)."""
-    lr: float = 3e-4
-    """Actor learning rate (paper: Adam 3e-4)."""
-    critic_lr: float = 1e-3
-    """Critic learning rate (authors' code: 1e-3; the paper is silent)."""
-    gamma: float = 0.99
-    """Discount (paper)."""
-    gae_lambda: float = 0.95
-    """GAE lambda (paper silent; the authors used Monte-Carlo returns, i.e. lambda = 1)."""
-    clip: float = 0.2
-    """PPO clip epsilon (paper)."""
-    epochs: int = 5
-    """Passes over each batch (paper silent; authors: 80 full-batch steps)."""
-    minibatch: int = 1500
-    """Minibatch size; must divide frames_per_batch."""
-    entropy_coef: float = 0.01
-    """Entropy bonus (authors' code)."""
-    value_coef: float = 0.5
-    """Critic loss weight (authors' code; separate networks, so it only scales the critic's step)."""
-    max_grad_norm: float = 0.5
-    """Gradient-norm clip per update (common PPO default; the paper is silent)."""
-    reward_scale: float = 0.01
-    """Rewards are multiplied by this for the learner only (value targets of order 1); the task is unchanged."""
-    freeze_critic: bool = False
-    """Freeze the critic's layers too (False = actor only, as the authors' code)."""
-    checkpoint_every: int = 120_000
-    """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
-    threads: int = 1
-    """torch threads; bit-identical results need the same count (one is also fastest for a 64-wide MLP)."""
-    out: str = "runs/train"
-    """Output directory (not part of the hash)."""
-
-    def validate(self) -> None:
-        try:
-            get_preset(self.preset)
-        except ValueError as e:
-            raise ConfigError(str(e)) from None
-        if self.method not in METHODS and not self.method.endswith(".toml"):
-            raise ConfigError(f"unknown method {self.method!r}; known methods: {list(METHODS)} "
-                             "(or a curriculum .toml file)")
-        if self.profile not in PROFILES:
-            raise ConfigError(f"unknown profile {self.profile!r}; known profiles: {list(PROFILES)}")
-        for name in ("num_envs", "minibatch", "checkpoint_every"):
-            div = getattr(self, name)
-            base = self.frames_per_batch if name != "checkpoint_every" else None
-            if div <= 0:
-                raise ConfigError(f"{name} must be positive, got {div}")
-            if base is not None and base % div:
-                raise ConfigError(f"{name}={div} must divide frames_per_batch={base}")
-        if self.checkpoint_every % self.frames_per_batch:
-            raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
-                             f"frames_per_batch={self.frames_per_batch}")
 
 
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
@@ -300,56 +232,6 @@ def _clean_after_kill(ckpt_dir: Path, best: list[dict]) -> None:
         f = ckpt_dir / f"best-{k}.pt"
         if f.name not in keep and f.exists():
             f.unlink()
-
-
-# -- command line --------------------------------------------------------------
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The train options, shared by this script and `artifact train`."""
-    p.add_argument("--method", default="e2e", help=f"one of {list(METHODS)}")
-    p.add_argument("--curriculum", metavar="FILE.toml", help="a user curriculum (replaces --method)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default="quick", help=f"one of {list(PROFILES)}")
-    p.add_argument("--preset", default="paper", help="paper or released")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    docs = _field_docs(TrainConfig)
-    for f in fields(TrainConfig):
-        if f.name in ("method", "seed", "profile", "preset", "out"):
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        help_ = f"{docs.get(f.name, '')} (default {f.default})"
-        if f.type in ("bool", bool):
-            p.add_argument(flag, type=_bool, default=f.default, metavar="{true,false}", help=help_)
-        else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=help_)
-
-
-def _field_docs(cls) -> dict[str, str]:
-    """The one-line docstrings under a dataclass's fields, for --help."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:], strict=False):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
-            docs[a.target.id] = str(b.value.value).replace("%", "%%")
-    return docs
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if hasattr(args, f.name)}
-    if getattr(args, "curriculum", None):
-        kw["method"] = args.curriculum
-    return replace(TrainConfig(), **kw)
-
-
-def _bool(s: str) -> bool:
-    if s.lower() in ("1", "true", "yes"):
-        return True
-    if s.lower() in ("0", "false", "no"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
