@@ -20,8 +20,6 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from safenav.room import RoomFileError, get_room
-
 CURRICULA_DIR = Path(__file__).parent / "curricula"
 METHODS = ("e2e", "tol", "ft")
 PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
@@ -85,6 +83,9 @@ def curriculum_path(method_or_path: str) -> Path:
 
 def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int, n_hidden: int) -> Curriculum:
     """Read, scale and check a curriculum; every error names the file and the stage."""
+    # Imported here, not at module level: the train options' --help stays light.
+    from safenav.room import RoomFileError, get_room
+
     if profile not in PROFILES:
         raise CurriculumError(f"unknown profile {profile!r}; known profiles: {list(PROFILES)}")
     path = curriculum_path(method_or_path)

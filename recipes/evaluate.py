@@ -8,8 +8,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
-from .evaluation import TEST_ROOMS, EvalConfig, EvalResult, evaluate, write_results
+# Only the light protocol constants at import time: `artifact evaluate --help` builds these
+# options, and the evaluation itself (torch, the simulator) is imported where it runs.
+from .protocol import TEST_ROOMS
+
+if TYPE_CHECKING:
+    from .evaluation import EvalConfig, EvalResult
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -41,6 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
+    from .evaluation import EvalConfig
+
     return EvalConfig(rooms=tuple(args.rooms), seeds=tuple(args.seeds), episodes=args.episodes,
                       greedy=args.greedy, num_envs=args.num_envs, workers=args.workers,
                       onnx_preset=args.preset)
@@ -48,6 +56,8 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
 
 def run_from_args(args: argparse.Namespace) -> EvalResult:
     """Evaluate, write the result files, print the summary; input errors propagate."""
+    from .evaluation import evaluate, write_results
+
     config = config_from_args(args)
     total = len(args.checkpoints) * len(config.rooms) * len(config.seeds) * config.episodes
     bar = None

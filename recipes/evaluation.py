@@ -34,9 +34,8 @@ from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
 
 from .atomic import atomic_path, write_json, write_text
 from .checkpoint import CheckpointError, load_actor
+from .protocol import TEST_ROOMS
 
-TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
-"""The paper's test rooms: the last training room and the five unseen ones."""
 OUTCOMES = {OUTCOME_SUCCESS: "success", OUTCOME_COLLISION: "collision", OUTCOME_TIMEOUT: "timeout"}
 EPISODES_FILE, SUMMARY_CSV, SUMMARY_JSON = "episodes.parquet", "summary.csv", "summary.json"
 SUMMARY_FORMAT = "safenav-evaluation-v1"

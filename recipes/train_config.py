@@ -12,8 +12,6 @@ import inspect
 import textwrap
 from dataclasses import dataclass, fields, replace
 
-from safenav.preset import get_preset
-
 from .curriculum import METHODS, PROFILES
 
 
@@ -69,6 +67,9 @@ class TrainConfig:
     """Output directory (not part of the hash)."""
 
     def validate(self) -> None:
+        # Imported here, not at module level: --help stays free of the simulator's packages.
+        from safenav.preset import get_preset
+
         try:
             get_preset(self.preset)
         except ValueError as e:

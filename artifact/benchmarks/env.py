@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--room", default="finalEnv", help="room to step (default: finalEnv)")
@@ -36,6 +34,7 @@ def _measure(env, seconds: float) -> float:
 
 
 def run(args: argparse.Namespace) -> dict:
+    import numpy as np
     import torch
 
     from safenav.torchrl_env import SafeNavBatchEnv

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from safenav.room import RoomFileError
-from safenav_recipes.evaluate import add_arguments, run_from_args
-from safenav_recipes.evaluation import EvaluationError
+from safenav_recipes.evaluate import add_arguments
 
 from ..cli import BadInput
 
@@ -19,6 +17,10 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from safenav.room import RoomFileError
+    from safenav_recipes.evaluate import run_from_args
+    from safenav_recipes.evaluation import EvaluationError
+
     try:
         run_from_args(args)
     except (EvaluationError, RoomFileError) as e:

@@ -16,7 +16,7 @@ from safenav_artifact.cli import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:
-    from safenav_recipes.train import add_arguments
+    from safenav_recipes.train_config import add_arguments  # torch-free: --help stays fast
 
     p = sub.add_parser(name, help="train E2E, ToL or FT with PPO", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
