@@ -1,7 +1,7 @@
 """Verification speed: five estimates at +-0.1 % / 99 % and sub-boxes bounded per second.
 
 Uses a seeded random 53-64-64-64-6 tanh network (torch default init) and the paper's
-Theta0..Theta4 compiled for the paper preset. Goals (issue 5): all five estimates in
+Theta0..Theta4 compiled for the paper preset. Goals: all five estimates in
 under 5 s on one core; at least 50,000 sub-boxes bounded per second with linear
 relaxation.
 """

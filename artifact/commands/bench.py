@@ -1,4 +1,4 @@
-"""`artifact bench {env,train,evaluate,verify}`: the speed goals of the issues, measured here.
+"""`artifact bench {env,train,evaluate,verify}`: the artifact's speed goals, measured on this machine.
 
 Each benchmark lives in safenav_artifact.benchmarks.<name> with `add_arguments(parser)`
 and `run(args) -> dict`; this command prints the dict (as JSON with --json).
@@ -14,7 +14,10 @@ BENCHMARKS = ("env", "train", "evaluate", "verify")
 
 
 def add_parser(sub, name: str) -> None:
-    p = sub.add_parser(name, help="measure speed against the issues' goals", description=__doc__)
+    p = sub.add_parser(name, help="measure speed against the artifact's goals",
+                       description="Measure the speed of the environments, training, evaluation and verification "
+                                   "on this machine, against the artifact's goals. Each benchmark prints its "
+                                   "measurements (one JSON object with --json).")
     bsub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     for b in BENCHMARKS:
         try:
@@ -23,7 +26,10 @@ def add_parser(sub, name: str) -> None:
             if e.name != f"safenav_artifact.benchmarks.{b}":
                 raise
             continue
-        bp = bsub.add_parser(b, help=(mod.__doc__ or "").strip().splitlines()[0], description=mod.__doc__)
+        # argparse %-formats help strings: a docstring's "%" (as in "+-0.1 %") must be doubled.
+        summary = (mod.__doc__ or "").strip().splitlines()[0].replace("%", "%%")
+        bp = bsub.add_parser(b, help=summary, description=mod.__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
         bp.add_argument("--json", action="store_true", help="print one JSON object")
         mod.add_arguments(bp)
         bp.set_defaults(func=_runner(mod))
