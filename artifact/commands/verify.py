@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 from dataclasses import asdict
 from pathlib import Path
@@ -98,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"--bound-method must be one of {list(V.METHODS)}")
     if args.prove_estimator not in ("sample", "interval"):
         raise BadInput("--prove-estimator must be sample or interval")
+    progress = _Progress(enabled=not args.json and sys.stderr.isatty())
     try:
         net = V.load_network(args.model)
         problems = _problems(args, V, net.n_out)
@@ -108,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
             for p in problems:
                 V.write_vnnlib(p, Path(args.write_vnnlib) / f"{p.name}.vnnlib")
         est_cfg = V.EstimateConfig(half_width=args.half_width, confidence=args.confidence, seed=args.seed)
-        estimates = V.violation_rates(net, problems, est_cfg) if "estimate" in modes else [None] * len(problems)
+        progress.start(("estimate" in modes) + len(problems) * len(set(modes) - {"estimate"}))
+        estimates = (progress.run(f"estimate ({len(problems)} properties)", V.violation_rates, net, problems, est_cfg)
+                     if "estimate" in modes else [None] * len(problems))
         rows = []
         for p, est in zip(problems, estimates, strict=True):
             row = {"name": p.name}
@@ -118,15 +122,17 @@ def run(args: argparse.Namespace) -> int:
                 row["estimate"] = asdict(est)
             if "bracket" in modes:
                 cfg = V.BracketConfig(time_budget=args.time_budget, max_boxes=args.max_boxes, method=args.bound_method)
-                row["bracket"] = asdict(V.certified_bracket(net, p, cfg))
+                row["bracket"] = asdict(progress.run(f"{p.name}: bracket", V.certified_bracket, net, p, cfg))
             if "prove" in modes:
                 cfg = V.ProveConfig(estimator=args.prove_estimator, time_budget=args.time_budget, seed=args.seed)
-                row["prove"] = asdict(V.prove_violation_rate(net, p, cfg))
+                row["prove"] = asdict(progress.run(f"{p.name}: ProVe", V.prove_violation_rate, net, p, cfg))
             rows.append(row)
     except V.VerificationInputError as e:
         raise BadInput(str(e)) from None
     except ValueError as e:  # configuration values out of range
         raise BadInput(str(e)) from None
+    finally:
+        progress.close()  # before any message or table, so the live display does not garble them
     result = {
         "model": str(args.model),
         "network": net.describe(),
@@ -146,34 +152,92 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Progress:
+    """Steps done out of total, the running step and the elapsed time, live on stderr.
+
+    A rich live display (it redraws from its own thread, so the clock moves during a
+    10-second bracket); off for --json and when stderr is not a terminal.
+    """
+
+    def __init__(self, enabled: bool) -> None:
+        self._enabled = enabled
+        self._bar = None
+
+    def start(self, total: int) -> None:
+        if not self._enabled or total == 0:
+            return
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            SpinnerColumn,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self._bar = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                             TimeElapsedColumn(), console=Console(stderr=True), transient=True, refresh_per_second=4)
+        self._task = self._bar.add_task("verify", total=total)
+        self._bar.start()
+
+    def run(self, label: str, fn, *args):
+        """fn(*args), shown as the running step `label`."""
+        if self._bar is None:
+            return fn(*args)
+        self._bar.update(self._task, description=label)
+        result = fn(*args)
+        self._bar.advance(self._task)
+        return result
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.2f}"
 
 
 def _print_table(result: dict) -> None:
-    from rich.console import Console
-    from rich.markup import escape
     from rich.table import Table
+    from rich.text import Text
 
-    t = Table(title=f"violation rate (%) of {result['model']} ({result['network']})")
-    t.add_column("property")
-    t.add_column("ProVe form")
-    t.add_column("estimate [interval]")
-    t.add_column("samples", justify="right")
-    t.add_column("bracket [L, U]")
-    t.add_column("boxes", justify="right")
-    t.add_column("ProVe")
-    t.add_column("seconds", justify="right")
+    header = ("property", "ProVe form", "estimate [interval]", "samples", "bracket [L, U]", "boxes", "ProVe", "seconds")
+    rows = []
     for r in result["properties"]:
         e, b, p = r.get("estimate"), r.get("bracket"), r.get("prove")
         secs = sum(x["seconds"] for x in (e, b, p) if x)
-        t.add_row(
-            escape(r["name"]), escape(r.get("prove_form", "-")),
+        rows.append((
+            r["name"], r.get("prove_form", "-"),
             f"{_pct(e['rate'])} [{_pct(e['low'])}, {_pct(e['high'])}]" if e else "-",
             str(e["samples"]) if e else "-",
             f"[{_pct(b['lower'])}, {_pct(b['upper'])}]" if b else "-",
             str(b["boxes"]) if b else "-",
             f"{_pct(p['violation_rate'])} ({p['exit_reason']})" if p else "-",
             f"{secs:.1f}",
-        )
-    Console().print(t)
+        ))
+    # Plain Text cells: a name or a form such as "[y3,y4]" is not markup. Nothing is cut off with
+    # an ellipsis: a file or a pipe gets the table's full width, and on a narrow terminal the
+    # cells fold onto more lines.
+    t = Table(title=Text(f"violation rate (%) of {result['model']} ({result['network']})"))
+    mode_of = {"estimate [interval]": "estimate", "samples": "estimate", "bracket [L, U]": "bracket",
+               "boxes": "bracket", "ProVe": "prove"}
+    keep = [k for k, name in enumerate(header) if mode_of.get(name, result["modes"][0]) in result["modes"]]
+    for k in keep:  # only the columns of the modes that ran
+        t.add_column(Text(header[k]), justify="right" if header[k] in ("samples", "boxes", "seconds") else "left",
+                     overflow="fold")
+    for row in rows:
+        t.add_row(*(Text(row[k]) for k in keep))
+    _console_for(t).print(t)
+
+
+def _console_for(table):
+    """A terminal's own width; for a file or a pipe, as wide as the table needs, so no line wraps."""
+    from rich.console import Console
+
+    if sys.stdout.isatty():
+        return Console()
+    natural = Console(width=1000).measure(table).maximum  # the table's width with no line wrapped
+    return Console(width=max(80, natural))
