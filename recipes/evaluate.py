@@ -87,21 +87,44 @@ def run_from_args(args: argparse.Namespace) -> EvalResult:
 def _print_table(result: EvalResult) -> None:
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     def ci(r, key):
         m, lo, hi = r[f"{key}_rate"], r[f"{key}_ci_low"], r[f"{key}_ci_high"]
         return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
 
-    t = Table(title=f"evaluation ({result.meta['action_selection']} actions, seeds {result.meta['seeds']})")
-    for col in ("checkpoint", "room", "obstacles m2", "min gap m", "n", "success", "collision", "timeout",
-                "deviation"):
-        t.add_column(col)
-    for r in result.summary:
-        dev = r["deviation_mean"]
-        dev_text = "-" if dev != dev else f"{dev:.3f} [{r['deviation_ci_low']:.3f}, {r['deviation_ci_high']:.3f}]"
-        t.add_row(r["checkpoint"], r["room"], f"{r['obstacle_area_m2']:.1f}", f"{r['min_gap_m']:.3f}",
-                  str(r["episodes"]), ci(r, "success"), ci(r, "collision"), ci(r, "timeout"), dev_text)
-    Console(width=None if sys.stdout.isatty() else 160).print(t)
+    # Plain Text cells (a path is not markup) that fold rather than end in an ellipsis: the
+    # checkpoint path is what tells the rows apart. A file or a pipe gets the table's full
+    # width, one line per row; on a terminal too narrow for the paths, the rows name each
+    # checkpoint by number and the paths are listed, whole, under the table.
+    paths = list(dict.fromkeys(r["checkpoint"] for r in result.summary))
+
+    def table(label, first: str = "checkpoint") -> Table:
+        t = Table(title=f"evaluation ({result.meta['action_selection']} actions, seeds {result.meta['seeds']})")
+        for col in (first, "room", "obstacles m2", "min gap m", "n", "success", "collision", "timeout",
+                    "deviation"):
+            t.add_column(col, overflow="fold",
+                         justify="right" if col in ("obstacles m2", "min gap m", "n") else "left")
+        for r in result.summary:
+            dev = r["deviation_mean"]
+            dev_text = "-" if dev != dev else f"{dev:.3f} [{r['deviation_ci_low']:.3f}, {r['deviation_ci_high']:.3f}]"
+            t.add_row(*map(Text, (label(r["checkpoint"]), r["room"], f"{r['obstacle_area_m2']:.1f}",
+                                  f"{r['min_gap_m']:.3f}", str(r["episodes"]), ci(r, "success"), ci(r, "collision"),
+                                  ci(r, "timeout"), dev_text)))
+        return t
+
+    full = table(str)
+    natural = Console(width=1000).measure(full).maximum
+    if not sys.stdout.isatty():
+        Console(width=max(80, natural)).print(full)
+        return
+    console = Console()
+    if natural <= console.width:
+        console.print(full)
+        return
+    console.print(table(lambda path: f"#{paths.index(path) + 1}", "#"))
+    for k, path in enumerate(paths, 1):
+        console.print(Text(f"#{k}  {path}"), overflow="fold")
 
 
 def main(argv: list[str] | None = None) -> int:
