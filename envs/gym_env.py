@@ -73,4 +73,4 @@ class SafeNavEnv(gym.Env):
 
         dist, _ = self.world.scan()
         return draw_room(self.room, pose=self.world.pose[0], goal=self.world.goal[0],
-                         beams=(self.world.beam_angles, dist[0]))
+                         beams=(self.world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range)

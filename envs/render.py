@@ -1,4 +1,4 @@
-"""Top-down pictures of a room: walls, obstacles, goal tile, robot and its beams."""
+"""Top-down pictures of a room: walls, obstacles, goal tile, robot, its beams, a scale bar and the name."""
 
 from __future__ import annotations
 
@@ -15,10 +15,13 @@ from .room import RoomSpec, robot_footprint  # noqa: E402
 
 
 def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 480,
-              path: str | None = None) -> np.ndarray:
+              path: str | None = None, label: str | None = None, max_range: float | None = None) -> np.ndarray:
     """Render `room` from above as an RGB uint8 array (size_px x size_px); save to `path` if given.
 
-    pose: robot (x, y, yaw); goal: tile centre (x, y); beams: (angles in rad, distances in m).
+    pose: robot (x, y, yaw); goal: tile centre (x, y); beams: (angles in rad, distances in m),
+    drawn from the robot, with a dot where a beam hits something (shorter than max_range, when
+    given); label: text in the top-left corner (default: the room's name). A scale bar sits in
+    the bottom-left corner.
     """
     fig = plt.figure(figsize=(size_px / 100, size_px / 100), dpi=100)
     ax = fig.add_axes([0, 0, 1, 1])
@@ -38,14 +41,36 @@ def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 4
     if pose is not None:
         x, y, yaw = pose
         if beams is not None:
-            for a, d in zip(*beams, strict=True):
-                ax.plot([x, x + d * math.cos(yaw + a)], [y, y + d * math.sin(yaw + a)],
-                        color="#d62728", lw=0.5, alpha=0.6)
+            angles, dists = np.asarray(beams[0], float), np.asarray(beams[1], float)
+            ex, ey = x + dists * np.cos(yaw + angles), y + dists * np.sin(yaw + angles)
+            for bx, by in zip(ex, ey, strict=True):
+                ax.plot([x, bx], [y, by], color="#d62728", lw=0.6, alpha=0.6)
+            hit = dists < max_range if max_range is not None else np.ones(len(dists), bool)
+            ax.scatter(ex[hit], ey[hit], s=4, color="#d62728", zorder=3)
         ax.add_patch(MplPolygon(np.asarray(robot_footprint(x, y, yaw).exterior.coords), color="#1f1f7a"))
         ax.plot([x, x + 0.8 * math.cos(yaw)], [y, y + 0.8 * math.sin(yaw)], color="white", lw=1.5)
+    _scale_bar(ax, room)
+    ax.text(-room.interior[0] / 2 + 0.02 * ox, room.interior[1] / 2 - 0.02 * oy, label or room.name,
+            ha="left", va="top", fontsize=11, color="#222222", zorder=5,
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 2})
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
     if path is not None:
         fig.savefig(path, format="png")
     plt.close(fig)
     return image
+
+
+def _scale_bar(ax, room: RoomSpec) -> None:
+    """A bar of a round length (1, 2 or 5 times a power of ten, about a fifth of the room's width)."""
+    target = room.interior[0] / 5
+    power = 10 ** math.floor(math.log10(target))
+    length = max(m * power for m in (1, 2, 5) if m * power <= target)
+    x0, y0 = -room.interior[0] / 2 + 0.04 * room.interior[0], -room.interior[1] / 2 + 0.04 * room.interior[1]
+    tick = 0.012 * room.interior[1]
+    box = {"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 2}
+    ax.text(x0 + length / 2, y0 + 2 * tick, f"{length:g} m", ha="center", va="bottom", fontsize=9,
+            color="#222222", zorder=6, bbox=box)
+    ax.plot([x0, x0 + length], [y0, y0], color="#222222", lw=2.5, solid_capstyle="butt", zorder=6)
+    for xt in (x0, x0 + length):
+        ax.plot([xt, xt], [y0 - tick, y0 + tick], color="#222222", lw=1.5, zorder=6)

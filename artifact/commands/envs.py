@@ -22,10 +22,14 @@ def add_parser(sub, name: str) -> None:
     q.add_argument("--json", action="store_true", help="print JSON")
     q.set_defaults(func=_check)
 
-    q = esub.add_parser("show", help="draw a room from above as a PNG")
+    q = esub.add_parser("show", help="draw a room from above as a PNG: robot, goal, lidar beams, scale",
+                        description="Draw a room from above as a PNG, as the environment's "
+                                    "render_mode=\"rgb_array\" does: walls, obstacles, the goal tile, the robot "
+                                    "at a seeded spawn, the beams of its lidar scan, a scale bar and the room's name.")
     q.add_argument("room", help="room name (e.g. finalEnv) or path to a room file")
     q.add_argument("--out", required=True, help="PNG file to write")
     q.add_argument("--seed", type=int, default=0, help="seed of the robot and goal drawn into the picture")
+    q.add_argument("--preset", default="paper", help="preset whose lidar beams are drawn (default: paper)")
     q.set_defaults(func=_show)
 
     q = esub.add_parser("stats", help="obstacle area and minimum gap of every room (the paper's difficulty)")
@@ -81,18 +85,29 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
+    import matplotlib.image
     import numpy as np
 
-    from safenav.render import draw_room
+    from safenav.gym_env import SafeNavEnv
+    from safenav.preset import get_preset
     from safenav.spawn import draw_spawn
     from safenav_recipes.atomic import atomic_path
 
     room = _room(args.room)
     if not args.out.lower().endswith(".png"):
         raise BadInput(f"--out must name a .png file, got {args.out!r}")
+    try:
+        preset = get_preset(args.preset)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    # The picture is the environment's own render(), so it shows what rgb_array frames show.
     spawn = draw_spawn(room, np.random.default_rng(args.seed))
+    env = SafeNavEnv(room, preset=preset, render_mode="rgb_array")
+    env.reset(seed=args.seed, options={"spawn": spawn})
+    image = env.render()
+    env.close()
     with atomic_path(args.out) as tmp:
-        draw_room(room, pose=spawn.robot, goal=spawn.goal, path=str(tmp))
+        matplotlib.image.imsave(tmp, image, format="png")
     print(args.out)
     return 0
 
