@@ -67,11 +67,11 @@ step() { stage=$1; log="$logs/${1// /-}.log"; echo "== $1" >&2; }
 # Run a docker command, or only print it under --dry-run.
 run() { if [ "$dry_run" = 1 ]; then echo "would run: $*" >&2; else "$@"; fi; }
 
-# The first Debian mirror of this machine's apt sources, one-line (sources.list, *.list) or
-# deb822 (*.sources) format; any of these files may be missing.
+# The first Debian mirror of the apt sources under $1 (default /etc/apt), one-line
+# (sources.list, *.list) or deb822 (*.sources) format; any of these files may be missing.
 apt_mirror() {
-    local files=() f
-    for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list /etc/apt/sources.list.d/*.sources; do
+    local root=${1:-/etc/apt} files=() f
+    for f in "$root/sources.list" "$root"/sources.list.d/*.list "$root"/sources.list.d/*.sources; do
         if [ -f "$f" ]; then files+=("$f"); fi
     done
     [ ${#files[@]} -gt 0 ] || return 0
@@ -97,7 +97,7 @@ elif ! docker info >/dev/null 2>&1; then
 fi
 
 step "base image"
-mirror=$(apt_mirror)
+mirror=$(apt_mirror /etc/apt)
 mirror=${mirror:-http://deb.debian.org/debian}
 echo "Debian mirror: $mirror" >&2
 if [ "$dry_run" = 1 ] || ! docker image inspect local/debian:bookworm >/dev/null 2>&1; then

@@ -185,7 +185,7 @@ class _Progress:
         """fn(*args), shown as the running step `label`."""
         if self._bar is None:
             return fn(*args)
-        self._bar.update(self._task, description=label)
+        self._bar.update(self._task, description=label, refresh=True)  # shown at once, however short the step
         result = fn(*args)
         self._bar.advance(self._task)
         return result
