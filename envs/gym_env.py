@@ -197,7 +197,7 @@ class SafeNavEnv(gym.Env):
 
         dist, _ = world.scan()
         return draw_room(self.room, pose=world.pose[0], goal=world.goal[0],
-                         beams=(world.beam_angles, dist[0]))
+                         beams=(world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range)
 
 
 def _frames_per_second(preset: Preset) -> int:
