@@ -2,10 +2,14 @@
 
     artifact verify --model actor.onnx --theta all --json
     artifact verify --model actor.onnx --property p.vnnlib --mode estimate,bracket,prove
+    artifact verify --model actor.pt --theta all --states realizable --certify-radius --json
 
 Per property: a Monte-Carlo estimate with an exact confidence interval, a certified
 bracket [L, U] from bound propagation with branch and bound, and optionally the original
-ProVe tool's (unsound) answer. See docs/verification.md.
+ProVe tool's (unsound) answer. With --states realizable: the violation rate over states the
+robot can meet in the rooms (poses drawn over the free space, the preset's lidar), optionally
+with certified L-infinity radii around them and the states of evaluation episodes.
+See docs/verification.md.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ def add_parser(sub, name: str) -> None:
     which.add_argument("--property", action="append", metavar="FILE.vnnlib", help="a VNN-LIB property (repeatable)")
     p.add_argument("--properties-file", help="TOML file of properties by meaning (default: the paper's)")
     p.add_argument("--preset", default="paper", help="observation layout and action table for --theta (paper|released)")
-    p.add_argument("--mode", default="estimate,bracket", help="comma list of estimate, bracket, prove")
+    p.add_argument("--mode", default=None,
+                   help="comma list of estimate, bracket, prove (default: estimate,bracket; none with --states realizable)")
     p.add_argument("--half-width", type=float, default=0.001, help="estimate half-width (default 0.001 = +-0.1 %%)")
     p.add_argument("--confidence", type=float, default=0.99, help="confidence level of the estimate interval")
     p.add_argument("--time-budget", type=float, default=10.0, help="seconds per property for bracket and prove")
@@ -45,7 +50,24 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--out", help="write the JSON result to this file (atomically)")
     p.add_argument("--write-vnnlib", metavar="DIR", help="also write the checked properties as VNN-LIB files here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    _add_realizable_arguments(p)
     p.set_defaults(func=run)
+
+
+def _add_realizable_arguments(p) -> None:
+    g = p.add_argument_group("realizable states (--states realizable, with --theta)")
+    g.add_argument("--states", choices=("box", "realizable"), default="box",
+                   help="box: the property's input box (default); realizable: states drawn in the rooms")
+    g.add_argument("--room", action="append", metavar="ROOM",
+                   help="room to draw states in (repeatable; default: the six test rooms)")
+    g.add_argument("--states-file", metavar="EPISODES.parquet",
+                   help="also judge the states visited in these evaluation episodes (re-simulated from their seeds)")
+    g.add_argument("--certify-radius", action="store_true",
+                   help="certified L-infinity radius around each of the first --certify-states qualifying states")
+    g.add_argument("--realizable-states", type=int, default=10_000, help="qualifying states per property (10000)")
+    g.add_argument("--certify-states", type=int, default=1_000, help="states per property to certify (1000)")
+    g.add_argument("--max-candidates", type=int, default=20_000_000,
+                   help="stop drawing after this many candidate poses (20000000)")
 
 
 def _problems(args, V, n_out: int):
@@ -90,9 +112,11 @@ def run(args: argparse.Namespace) -> int:
     import safenav_recipes.verification as V
 
     torch.set_num_threads(max(1, args.threads))
-    modes = [m.strip() for m in args.mode.split(",") if m.strip()]
+    realizable = getattr(args, "states", "box") == "realizable"
+    mode_text = args.mode if args.mode is not None else ("" if realizable else "estimate,bracket")
+    modes = [m.strip() for m in mode_text.split(",") if m.strip()]
     unknown = [m for m in modes if m not in MODES]
-    if unknown or not modes:
+    if unknown or (not modes and not realizable):
         raise BadInput(f"--mode: unknown {unknown}; choose from {list(MODES)}")
     if args.bound_method not in V.METHODS:
         raise BadInput(f"--bound-method must be one of {list(V.METHODS)}")
@@ -123,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
                 cfg = V.ProveConfig(estimator=args.prove_estimator, time_budget=args.time_budget, seed=args.seed)
                 row["prove"] = asdict(V.prove_violation_rate(net, p, cfg))
             rows.append(row)
+        states_info = _realizable(args, net, problems, rows) if realizable else None
     except V.VerificationInputError as e:
         raise BadInput(str(e)) from None
     except ValueError as e:  # configuration values out of range
@@ -136,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
                    "bound_method": args.bound_method, "prove_estimator": args.prove_estimator, "seed": args.seed},
         "properties": rows,
     }
+    if states_info is not None:
+        result["states"] = states_info
     text = json.dumps(result, indent=2, sort_keys=True)
     if args.out:
         _write_atomic(Path(args.out), text + "\n")
@@ -143,6 +170,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result, sort_keys=True))
     else:
         _print_table(result)
+        if states_info is not None:
+            _print_realizable(result)
     return 0
 
 
@@ -176,4 +205,131 @@ def _print_table(result: dict) -> None:
             f"{_pct(p['violation_rate'])} ({p['exit_reason']})" if p else "-",
             f"{secs:.1f}",
         )
+    Console().print(t)
+
+
+# -- realizable states ------------------------------------------------------------
+
+
+def _progress(label: str):
+    """A progress bar on stderr for a long stage (silent when stderr is not a terminal)."""
+    import contextlib
+    import sys
+
+    if not sys.stderr.isatty():
+        return contextlib.nullcontext(None)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    @contextlib.contextmanager
+    def bar():
+        with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      console=Console(stderr=True), transient=True) as prog:
+            task = prog.add_task(label, total=None)
+            yield lambda done, total: prog.update(task, completed=done, total=total)
+
+    return bar()
+
+
+def _clean(v):
+    """JSON-ready: numpy scalars to Python, NaN to None."""
+    import math
+
+    import numpy as np
+
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.bool_ | bool):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        return None if not math.isfinite(float(v)) else float(v)
+    return v
+
+
+def _realizable(args, net, problems, rows) -> dict:
+    """Realizable-state rates (and certificates, episode states) of the --theta properties, into `rows`."""
+    import time
+
+    import safenav_recipes.verification as V
+    from safenav.preset import get_preset
+    from safenav.room import RoomFileError
+    from safenav_recipes.evaluation import TEST_ROOMS
+    from safenav_recipes.verification import certify as C
+    from safenav_recipes.verification import realizable as R
+
+    if args.property:
+        raise BadInput("--states realizable needs --theta: a VNN-LIB box names no sectors to draw states for")
+    for name in ("realizable_states", "certify_states", "max_candidates"):
+        if getattr(args, name) < 1:
+            raise BadInput(f"--{name.replace('_', '-')} must be at least 1")
+    preset = get_preset(args.preset)
+    by_name = {p.name: p for p in V.load_properties(args.properties_file)}
+    pres = [R.Precondition.of(by_name[p.name], preset) for p in problems]
+    t0 = time.perf_counter()
+    try:
+        sampler = R.StateSampler(args.room or list(TEST_ROOMS), preset)
+    except RoomFileError as e:
+        raise BadInput(str(e)) from None
+    cfg = R.SampleConfig(target=args.realizable_states, max_candidates=args.max_candidates, seed=args.seed)
+    with _progress("drawing realizable states") as cb:
+        state_set = R.sample_states(sampler, pres, cfg, progress=cb)
+    rates = R.realizable_rates(net, state_set, args.confidence)
+    for row, rate in zip(rows, rates, strict=True):
+        row["realizable"] = _clean(rate)
+    cert_seconds = 0.0
+    if args.certify_radius:
+        ccfg = C.CertifyConfig(method=args.bound_method)
+        with _progress("certifying radii") as cb:
+            for i, (row, ps) in enumerate(zip(rows, state_set.per_property, strict=True)):
+                cert = C.certify(net, ps.pre.compiled, ps.states.obs[: args.certify_states], ccfg)
+                row["certificates"] = _clean({**C.certificate_summary(cert, args.confidence),
+                                              "method": ccfg.method, "max_radius": ccfg.max_radius,
+                                              "rel_tol": ccfg.rel_tol})
+                cert_seconds += cert.seconds
+                if cb is not None:
+                    cb(i + 1, len(rows))
+    info = {"kind": "realizable", "rooms": state_set.rooms, "candidates": state_set.candidates,
+            "target": cfg.target, "max_candidates": cfg.max_candidates, "seed": cfg.seed,
+            "sample_seconds": state_set.seconds, "certify_seconds": cert_seconds,
+            "states_per_s": sum(len(p.states.room) for p in state_set.per_property) / state_set.seconds,
+            "certify_states": args.certify_states if args.certify_radius else 0}
+    if args.states_file:
+        with _progress("re-simulating evaluation episodes") as cb:
+            visited = R.episode_states(args.model, args.states_file, args.preset, progress=cb)
+        for row, ep in zip(rows, R.episode_rates(net, pres, visited, args.confidence), strict=True):
+            row["episodes"] = _clean(ep)
+        info["episodes"] = {"file": str(args.states_file), "episodes": visited["episodes"],
+                            "matched": visited["matched"], "states": visited["steps"],
+                            "action_selection": visited["action_selection"]}
+    info["seconds"] = time.perf_counter() - t0
+    return _clean(info)
+
+
+def _print_realizable(result: dict) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    info = result["states"]
+    t = Table(title=f"realizable states in {', '.join(info['rooms'])} ({info['candidates']} candidate poses)")
+    for col in ("property", "states", "rate % [interval]", "argmax %", "forbidden mass %",
+                "cert. 0.005 %", "cert. 0.01 %", "cert. 0.02 %", "median radius", "episode states rate %"):
+        t.add_column(col, justify="left" if col == "property" else "right")
+    for r in result["properties"]:
+        tot = r["realizable"]["total"]
+        c = r.get("certificates")
+        e = r.get("episodes", {}).get("total")
+
+        def pct(x):
+            return "-" if x is None else f"{100 * x:.2f}"
+
+        t.add_row(escape(r["name"]), str(tot["states"]), f"{pct(tot['rate'])} [{pct(tot['low'])}, {pct(tot['high'])}]",
+                  pct(tot["argmax_rate"]), pct(tot["forbidden_mass"]),
+                  *(pct(c["certified"][k]["fraction"]) if c else "-" for k in ("0.005", "0.01", "0.02")),
+                  f"{c['radius_quantiles']['0.5']:.4f}" if c and c["radius_quantiles"]["0.5"] is not None else "-",
+                  f"{pct(e['rate'])} ({e['states']})" if e else "-")
     Console().print(t)
