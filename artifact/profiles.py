@@ -33,6 +33,10 @@ class Profile:
     """Confidence level of that interval."""
     bracket_boxes: int
     """Sub-boxes bounded per property for the certified bracket (a box budget keeps results bit-identical)."""
+    realizable_states: int = 10_000
+    """States the robot can meet in the test rooms, per property, over which the violation rate is measured."""
+    certify_states: int = 1_000
+    """Of those, per property, the states whose certified radius is computed."""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -50,6 +54,7 @@ QUICK = Profile(
     name="quick", train_profile="quick", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
     eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
     verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_boxes=2048,
+    realizable_states=2_000, certify_states=200,
 )
 
 PROFILES = {p.name: p for p in (PAPER, QUICK)}

@@ -44,7 +44,9 @@ def build_steps(profile: Profile) -> list[Step]:
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
-                "estimate_seed": 0,
+                "estimate_seed": 0, "rooms": list(profile.eval_rooms),
+                "realizable_states": profile.realizable_states, "certify_states": profile.certify_states,
+                "realizable_seed": 0,
             }, deps=(f"train/{name}",), kind="remote"))
     every = tuple(s.id for s in steps)
     steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every))
@@ -120,18 +122,20 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     rows = []
+    state_sets: dict[str, Any] = {}  # per preset: every model of the run is judged on the same states
     for path in _best_checkpoints(out, config["run"], config["models"]):
         actor, meta = load_actor(path)
         net = from_torch(actor)
         props = compile_properties(get_preset(meta["preset"]))
         estimates = violation_rates(net, list(props), EstimateConfig(
             half_width=config["half_width"], confidence=config["confidence"], seed=config["estimate_seed"]))
-        for prop, est in zip(props, estimates, strict=True):
+        realizable = _realizable_rows(net, meta["preset"], config, state_sets)
+        for i, (prop, est) in enumerate(zip(props, estimates, strict=True)):
             br = certified_bracket(net, prop, BracketConfig(time_budget=math.inf, max_boxes=config["bracket_boxes"]))
             rows.append({"model": path.name, "step": meta.get("step"), "property": prop.name,
                          "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
                          "samples": est.samples, "bracket_lower": br.lower, "bracket_upper": br.upper,
-                         "boxes": br.boxes})
+                         "boxes": br.boxes, **(realizable[i] if realizable else {})})
     method, seed = parse_run_name(config["run"])
     metrics = {f"{p}/violation_rate": sum(r["estimate"] for r in rows if r["property"] == p)
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
@@ -139,6 +143,46 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     target = out / "verify" / f"{config['run']}.json"
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
     return {"file": str(target.relative_to(out))}
+
+
+def _realizable_rows(net, preset_name: str, config: dict[str, Any], state_sets: dict[str, Any]) -> list[dict] | None:
+    """Per property (file order): the rate over realizable states and the certified fractions (None when the
+    step's configuration asks for none)."""
+    if not config.get("realizable_states"):
+        return None
+    from safenav.preset import get_preset
+    from safenav_recipes.verification import certify as C
+    from safenav_recipes.verification import load_properties
+    from safenav_recipes.verification import realizable as R
+
+    if preset_name not in state_sets:
+        preset = get_preset(preset_name)
+        pres = [R.Precondition.of(p, preset) for p in load_properties()]
+        state_sets[preset_name] = R.sample_states(R.StateSampler(config["rooms"], preset), pres, R.SampleConfig(
+            target=config["realizable_states"], seed=config["realizable_seed"]))
+    state_set = state_sets[preset_name]
+    out = []
+    for ps, rate in zip(state_set.per_property, R.realizable_rates(net, state_set, config["confidence"]), strict=True):
+        cert = C.certify(net, ps.pre.compiled, ps.states.obs[: config["certify_states"]])
+        summary = C.certificate_summary(cert, config["confidence"])
+        tot = rate["total"]
+        out.append({
+            "realizable": {k: tot[k] for k in ("states", "candidates", "violations", "rate", "low", "high",
+                                               "argmax_rate", "forbidden_mass")},
+            "realizable_rooms": {room: {k: r[k] for k in ("states", "violations", "rate")}
+                                 for room, r in rate["rooms"].items()},
+            "certified": {eps: c["fraction"] for eps, c in summary["certified"].items()},
+            "certified_states": summary["states"],
+            "radius_median": summary["radius_quantiles"]["0.5"],
+        })
+    return [_finite(r) for r in out]
+
+
+def _finite(v):
+    """NaN (no state, or no satisfied state) to None, so the file stays plain JSON."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 # -- report ---------------------------------------------------------------------
