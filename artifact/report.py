@@ -78,6 +78,22 @@ def bootstrap_mean(a: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
     return float(a.mean()), float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def _realizable_cell(rows: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Mean and std (%) of the realizable-state rate and the mean certified share at 0.01 over `rows`
+    (None where the verification files hold no realizable states: results made before they were measured)."""
+    real = [r["realizable"]["rate"] for r in rows if r.get("realizable") and r["realizable"].get("rate") is not None]
+    cert = [r["certified"]["0.01"] for r in rows if r.get("certified") and r["certified"].get("0.01") is not None]
+    if not rows or len(real) != len(rows):
+        return {"realizable": None, "realizable_std": None, "certified": None}
+    real_a = 100 * np.array(real)
+    return {"realizable": float(real_a.mean()), "realizable_std": float(real_a.std(ddof=1)) if len(real) > 1 else 0.0,
+            "certified": float(100 * np.mean(cert)) if len(cert) == len(rows) else None}
+
+
+def _mean_or_none(values: list[float | None]) -> float | None:
+    return None if any(v is None for v in values) else float(np.mean(values))
+
+
 # -- table writing ------------------------------------------------------------------
 
 
@@ -137,31 +153,41 @@ def write_report(out: Path, profile: dict) -> dict[str, Any]:
                  "Table 1: collision-rate gain over E2E (percentage points; positive = fewer collisions), "
                  "this reproduction (the paper's value in brackets).")
 
-    # Table 2: violation rates, mean +- std over the best models x seeds.
+    # Table 2: violation rates, mean +- std over the best models x seeds: over the input box (the paper's
+    # measure), over realizable states, and the share of those certified at eps = 0.01.
     ver = {run: _verify(out, run) for _, _, run in runs}
-    t2: dict[str, dict[str, dict[str, float]]] = {}
+    t2: dict[str, dict[str, dict[str, Any]]] = {}
     for m in methods:
         t2[m] = {}
         for p in PROPERTIES:
             rows = [r for mm, _, run in runs if mm == m for r in ver[run] if r["property"] == p]
             est = 100 * np.array([r["estimate"] for r in rows])
-            lo = 100 * np.array([r["bracket_lower"] for r in rows])
-            hi = 100 * np.array([r["bracket_upper"] for r in rows])
             t2[m][p] = {"mean": float(est.mean()), "std": float(est.std(ddof=1)) if len(est) > 1 else 0.0,
-                        "bracket_lower": float(lo.mean()), "bracket_upper": float(hi.mean()), "n": len(rows)}
-        t2[m]["mean"] = {"mean": float(np.mean([t2[m][p]["mean"] for p in PROPERTIES]))}
+                        "n": len(rows), **_realizable_cell(rows)}
+        t2[m]["mean"] = {"mean": float(np.mean([t2[m][p]["mean"] for p in PROPERTIES])),
+                         "realizable": _mean_or_none([t2[m][p]["realizable"] for p in PROPERTIES]),
+                         "certified": _mean_or_none([t2[m][p]["certified"] for p in PROPERTIES])}
     t2_methods = [m for m in ("tol", "e2e", "ft") if m in methods]
     t2_rows = []
     for p in PROPERTIES:
-        t2_rows.append([p] + [
-            f"{t2[m][p]['mean']:.2f} ± {t2[m][p]['std']:.2f} [{t2[m][p]['bracket_lower']:.1f}, "
-            f"{t2[m][p]['bracket_upper']:.1f}] (paper {TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f})"
-            for m in t2_methods])
-    t2_rows.append(["Mean"] + [f"{t2[m]['mean']['mean']:.2f} (paper {TABLE2[m]['mean'][0]:.2f})" for m in t2_methods])
-    _write_table(tables, "table2_violation_rate", ["Property", *[METHOD_NAMES[m] for m in t2_methods]], t2_rows,
-                 "Table 2: violation rate (%), statistical estimate mean ± std over the best models x seeds, "
-                 "the certified bracket [lower, upper] averaged over the same models, and the paper's value.")
-
+        for m in t2_methods:
+            c = t2[m][p]
+            t2_rows.append([p, METHOD_NAMES[m], f"{c['mean']:.2f} ± {c['std']:.2f}",
+                            f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}",
+                            "-" if c["realizable"] is None else f"{c['realizable']:.2f} ± {c['realizable_std']:.2f}",
+                            "-" if c["certified"] is None else f"{c['certified']:.1f}"])
+    for m in t2_methods:
+        c = t2[m]["mean"]
+        t2_rows.append(["Mean", METHOD_NAMES[m], f"{c['mean']:.2f}", f"{TABLE2[m]['mean'][0]:.2f}",
+                        "-" if c["realizable"] is None else f"{c['realizable']:.2f}",
+                        "-" if c["certified"] is None else f"{c['certified']:.1f}"])
+    _write_table(tables, "table2_violation_rate",
+                 ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
+                 t2_rows,
+                 "Table 2: violation rate (%), mean ± std over the best models x seeds: the statistical estimate "
+                 "over the property's input box (the paper's measure, with the paper's value beside it), the rate "
+                 "over states the robot can meet in the test rooms, and the share (%) of those states on whose "
+                 "L-infinity ball of radius 0.01 (15 cm of range) the property is proven.")
     # Figure: training curves (median over seeds, band = min..max).
     curves = {run: _metrics(out, run) for _, _, run in runs}
     fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
@@ -226,15 +252,27 @@ def _findings(methods, rooms, dev, curves, runs, t2) -> list[str]:
     out.append("Mean path deviation (travelled / shortest) in the unseen rooms: "
                + ", ".join(f"{METHOD_NAMES[m]} {v:.3f}" for m, v in devs.items())
                + " (the paper: ToL takes longer but safer paths, FT slightly more direct ones).")
-    widths = [t2[m][p]["bracket_upper"] - t2[m][p]["bracket_lower"] for m in methods for p in PROPERTIES]
-    out.append(f"The certified brackets are {np.mean(widths):.1f} percentage points wide on average: in 53 input "
-               "dimensions sound bounds with this budget prove almost nothing either way, so only the statistical "
-               "estimate can be set beside the paper's (unsound) ProVe numbers.")
     means = {m: t2[m]["mean"]["mean"] for m in methods}
     out.append("The estimated violation rates (" + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in means.items())
                + ") are measured over the whole input box, physically inconsistent scans included; they are far "
                "above the paper's 5-12 %. The order of the means is "
                + " < ".join(METHOD_NAMES[m] for m in sorted(means, key=means.get)) + ".")
+    real = {m: t2[m]["mean"]["realizable"] for m in methods}
+    if all(v is not None for v in real.values()):
+        order = sorted(real, key=real.get)
+        holds = [m for m in ("tol", "ft", "e2e") if m in real] == order
+        out.append("Over realizable states the violation rates are "
+                   + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in real.items())
+                   + " (mean over the five properties): the order is " + " < ".join(METHOD_NAMES[m] for m in order)
+                   + (", so ToL < FT < E2E holds there." if holds else ", so ToL < FT < E2E does not hold there."))
+        cert = {m: t2[m]["mean"]["certified"] for m in methods}
+        if all(v is not None for v in cert.values()):
+            out.append("Certified at eps = 0.01 (no perturbation of the scan and goal inputs up to 15 cm of range "
+                       "makes a forbidden action win): " + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in
+                                                                     cert.items()) + " of the realizable states.")
+    else:
+        out.append("These verification files hold no realizable-state rates (they were made before those were "
+                   "measured); rerun the verify steps to fill those columns.")
     return out
 
 
@@ -280,6 +318,18 @@ def _claims(methods, rooms, coll, curves, runs, ver) -> list[dict[str, Any]]:
                        "effect": f"FT - ToL = {a:.2f} pp, E2E - FT = {c:.2f} pp",
                        "ci95": [[b1, b2], [d1, d2]],
                        "verdict": "confirmed" if ok else ("contradicted" if b2 < 0 or d2 < 0 else "not confirmed")})
+        rows = [r for _, _, run in runs for r in ver[run]]
+        if rows and all(r.get("realizable") and r["realizable"].get("rate") is not None for r in rows):
+            def vr_real(m):  # per seed: mean realizable-state violation over the 5 properties and the best models
+                return np.array([100 * np.mean([r["realizable"]["rate"] for r in ver[run]])
+                                 for mm, _, run in runs if mm == m])
+            a, b1, b2 = bootstrap_diff(vr_real("ft"), vr_real("tol"))
+            c, d1, d2 = bootstrap_diff(vr_real("e2e"), vr_real("ft"))
+            ok = b1 > 0 and d1 > 0
+            claims.append({"claim": "Violation rate ToL < FT < E2E over realizable states",
+                           "paper": "(not measured)", "effect": f"FT - ToL = {a:.2f} pp, E2E - FT = {c:.2f} pp",
+                           "ci95": [[b1, b2], [d1, d2]],
+                           "verdict": "confirmed" if ok else ("contradicted" if b2 < 0 or d2 < 0 else "not confirmed")})
     return claims
 
 
@@ -313,11 +363,16 @@ def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims, findin
               (out / "tables" / "table1_collision_gain.md").read_text().split("\n\n", 1)[1], "",
               "## Table 2: violation rate (%)", "",
               (out / "tables" / "table2_violation_rate.md").read_text().split("\n\n", 1)[1], "",
-              "The statistical estimate samples the property's input box uniformly (Clopper-Pearson interval "
+              "The box estimate samples the property's input box uniformly (Clopper-Pearson interval "
               f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} %); "
-              "the bracket [lower, upper] is sound (CROWN bounds with branch and bound, "
-              f"{profile['bracket_boxes']} sub-boxes a property). The paper's numbers came from ProVe's semi-formal "
-              "mode, which is not sound.", "",
+              "the paper's numbers came from ProVe's semi-formal mode, which is not sound. No sound bracket over "
+              "the whole box is given: over a box that wide in 53 dimensions every tanh relaxation is flat, so "
+              "CROWN's bounds are constants, and splitting cannot shrink the box in enough dimensions to change "
+              "that (the bracket stays [0, 100] %). "
+              f"The realizable rate is taken over {profile.get('realizable_states', 10_000)} states per property "
+              "drawn in the test rooms (robot poses uniform over the free space, the preset's lidar, goals by the "
+              "spawn rule) that meet the property's precondition; the certified share is over the first "
+              f"{profile.get('certify_states', 1_000)} of them (CROWN, docs/verification.md).", "",
               "## Figures", "", "![training](figures/training.png)", "", "![testing](figures/testing.png)", ""]
     lines += ["## Observations", "", *[f"- {f}" for f in findings], ""]
     if wall:

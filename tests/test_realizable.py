@@ -224,3 +224,32 @@ def test_states_of_evaluation_episodes_are_re_simulated(tmp_path, trained, preco
     other.write_bytes(TRAINED.with_name("best-1.pt").read_bytes())
     with pytest.raises(V.VerificationInputError, match="holds no episode"):
         R.episode_states(str(other), str(paths["episodes"]))
+
+
+def test_report_table2_takes_realizable_rates_and_says_whether_the_order_holds(tmp_path):
+    """The report reads the verify files' realizable rates; without them (older results) the columns read '-'."""
+    import shutil
+
+    from safenav_artifact.profiles import QUICK
+    from safenav_artifact.report import write_report
+
+    out = tmp_path / "quick"
+    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("wandb", "*.pt", "runs"))
+    shutil.copytree(ROOT / "results" / "quick" / "runs", out / "runs", ignore=shutil.ignore_patterns("*.pt"))
+    write_report(out, QUICK.as_dict())
+    table = (out / "tables" / "table2_violation_rate.md").read_text()
+    assert "[0.0, 100.0]" not in table and "| Theta0 | ToL |" in table and "| - | - |" in table
+    assert "no realizable-state rates" in (out / "REPORT.md").read_text()
+    rates = {"tol": 0.02, "ft": 0.05, "e2e": 0.10}  # per method, so that ToL < FT < E2E
+    for f in (out / "verify").glob("*.json"):
+        doc = json.loads(f.read_text())
+        for r in doc["rows"]:
+            r["realizable"] = {"rate": rates[f.stem.split("-")[0]], "states": 2000}
+            r["certified"] = {"0.005": 0.9, "0.01": 0.8, "0.02": 0.7}
+        f.write_text(json.dumps(doc))
+    write_report(out, QUICK.as_dict())
+    table = (out / "tables" / "table2_violation_rate.md").read_text()
+    assert "| Theta0 | ToL |" in table and "| 2.00 ± 0.00 | 80.0 |" in table and "| Mean | E2E |" in table
+    report = (out / "REPORT.md").read_text()
+    assert "the order is ToL < FT < E2E, so ToL < FT < E2E holds there" in report
+    assert "Violation rate ToL < FT < E2E over realizable states" in report
