@@ -89,9 +89,13 @@ class BallProver:
         self.boxes = 0
 
     def ball(self, x: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The balls of radii eps (B,) around x (B, n_in), clipped to the property's box."""
+        """The balls of radii eps (B,) around x (B, n_in), clipped to the property's box.
+
+        Rounded outwards by one float32 step, so the box bounded holds the whole real ball."""
         e = eps.to(torch.float32)[:, None]
-        return torch.maximum(x - e, self.lo), torch.minimum(x + e, self.hi)
+        lo = torch.nextafter(x - e, torch.tensor(-torch.inf))
+        hi = torch.nextafter(x + e, torch.tensor(torch.inf))
+        return torch.maximum(lo, self.lo), torch.minimum(hi, self.hi)
 
     def proven(self, x: torch.Tensor, eps: torch.Tensor) -> torch.Tensor:
         """(B,) mask: the property is proven on every ball."""
