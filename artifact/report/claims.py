@@ -101,7 +101,10 @@ def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
             f"E2E - FT = {paper:.1f} pp (Table 1, mean of the unseen rooms)", f"E2E - FT = {eff:.1f} pp", [lo, hi],
             within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff))
     if {"tol", "ft", "e2e"} <= set(methods):
-        claims.append(_order_claim(res))
+        claims.append(_order_claim(res, "estimate"))
+        rows = [r for run in res.verify for r in res.verify[run]]
+        if rows and all(r.get("realizable") and r["realizable"].get("rate") is not None for r in rows):
+            claims.append(_order_claim(res, "realizable"))
     n = len(res.profile["train_seeds"])
     for c in claims:
         c["settle"] = what_would_settle(c, n)
@@ -157,18 +160,23 @@ def _steps_claim(res: FolderResults) -> dict[str, Any]:
                   within(lo * 1e6, hi * 1e6, low, high), rule, mean)
 
 
-def _order_claim(res: FolderResults) -> dict[str, Any]:
+def _order_claim(res: FolderResults, over: str) -> dict[str, Any]:
+    """C4 (over the paper's input box) or C5 (over realizable states): ToL < FT < E2E."""
     def rate(m: str) -> np.ndarray:  # per seed: mean violation over the properties and the best models
-        return np.array([100 * np.mean([r["estimate"] for r in res.verify[run]]) for run in res.runs(m)])
+        if over == "estimate":
+            return np.array([100 * np.mean([r["estimate"] for r in res.verify[run]]) for run in res.runs(m)])
+        return np.array([100 * np.mean([r["realizable"]["rate"] for r in res.verify[run]]) for run in res.runs(m)])
 
     paper = {m: TABLE2[m]["mean"][0] for m in ("tol", "ft", "e2e")}
     a, a_lo, a_hi = bootstrap_diff(rate("ft"), rate("tol"))
     b, b_lo, b_hi = bootstrap_diff(rate("e2e"), rate("ft"))
     parts = [directional(a_lo, a_hi, paper["ft"] - paper["tol"]), directional(b_lo, b_hi, paper["e2e"] - paper["ft"])]
     verdict = CONFIRMED if parts == [CONFIRMED] * 2 else (REFUTED if REFUTED in parts else INCONCLUSIVE)
+    where = "over the paper's input box (Table 2)" if over == "estimate" else "over realizable states"
     return _claim(
-        "C4", "Violation rate ToL < FT < E2E over the paper's input box (Table 2)",
-        f"FT - ToL = {paper['ft'] - paper['tol']:.2f} pp, E2E - FT = {paper['e2e'] - paper['ft']:.2f} pp",
+        "C4" if over == "estimate" else "C5", f"Violation rate ToL < FT < E2E {where}",
+        f"FT - ToL = {paper['ft'] - paper['tol']:.2f} pp, E2E - FT = {paper['e2e'] - paper['ft']:.2f} pp"
+        + ("" if over == "estimate" else " (the paper's box numbers; it measured no realizable states)"),
         f"FT - ToL = {a:.2f} pp, E2E - FT = {b:.2f} pp", [[a_lo, a_hi], [b_lo, b_hi]], verdict,
         "both differences above 0: confirmed; either below the paper's difference: refuted", [a, b],
         f"parts: {parts[0]}, {parts[1]}")

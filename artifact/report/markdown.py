@@ -78,6 +78,24 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
                + ") are measured over 53 independent uniform inputs, so most sampled scans are ones no room can "
                "produce; they are far above the paper's 5-12 %. The order of the means is "
                + " < ".join(METHOD_NAMES[m] for m in sorted(means, key=means.get)) + ".")
+    real = {m: t2[m]["mean"]["realizable"] for m in res.methods}
+    if all(v is not None for v in real.values()):
+        order = sorted(real, key=real.get)
+        holds = [m for m in ("tol", "ft", "e2e") if m in real] == order
+        out.append("Over realizable states the violation rates are "
+                   + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in real.items())
+                   + " (mean over the five properties): the order of the means is "
+                   + " < ".join(METHOD_NAMES[m] for m in order)
+                   + (", as the paper's ToL < FT < E2E (C5 says whether beyond the seed spread)." if holds
+                      else ", not the paper's ToL < FT < E2E."))
+        cert = {m: t2[m]["mean"]["certified"] for m in res.methods}
+        if all(v is not None for v in cert.values()):
+            out.append("Certified at eps = 0.01 (no perturbation of the inputs up to 15 cm of range makes a "
+                       "forbidden action win): " + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in cert.items())
+                       + " of the realizable states.")
+    else:
+        out.append("These verification files hold no realizable-state rates (they were made before those were "
+                   "measured); rerunning the verify steps fills those columns.")
     return out
 
 
@@ -119,12 +137,17 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations) -> None:
               (out / "tables" / "table1_collision_gain.md").read_text(), "",
               "## Table 2: violation rate (%)", "",
               (out / "tables" / "table2_violation_rate.md").read_text(), "",
-              "The estimate samples the property's input box uniformly: a Clopper-Pearson interval of half-width "
-              f"{100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % per network, "
-              "and ± is the spread between networks. No sound bracket is shown: over a box that is wide in 53 "
-              "dimensions, CROWN's linear relaxations of tanh are flat and its bounds say [0, 100] % for every "
-              "network, and splitting cannot narrow boxes in that many dimensions. The paper's numbers came from "
-              "ProVe's semi-formal mode, which is not sound.", "",
+              "The box estimate samples the property's input box uniformly: a Clopper-Pearson interval of "
+              f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % "
+              "per network, and ± is the spread between networks. No sound bracket over the whole box is shown: "
+              "over a box that wide in 53 dimensions every tanh relaxation is flat, so CROWN's bounds are "
+              "constants ([0, 100] %), and splitting cannot shrink the box in enough dimensions to change that. "
+              "The paper's numbers came from ProVe's semi-formal mode, which is not sound. "
+              f"The realizable rate is taken over {profile.get('realizable_states', 10_000)} states per property "
+              "drawn in the test rooms (robot poses uniform over the free space, the preset's lidar, goals by the "
+              "spawn rule) that meet the property's precondition; the certified share is over the first "
+              f"{profile.get('certify_states', 1_000)} of them (CROWN on each state's L-infinity ball; "
+              "docs/verification.md).", "",
               "## Figures", "", "![training](figures/training.png)", "",
               "Training: rolling success in the room of each stage, median over seeds, band = min..max.", "",
               "![testing](figures/testing.png)", ""]

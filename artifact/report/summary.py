@@ -53,6 +53,7 @@ CLAIM_TITLES = {
     "C2": "ToL collides less than E2E in the unseen rooms (E2E - ToL, pp)",
     "C3": "FT is about as safe as E2E in the unseen rooms (E2E - FT within 3 pp)",
     "C4": "Violation rate ToL < FT < E2E over the paper's input box (pp)",
+    "C5": "Violation rate ToL < FT < E2E over realizable states (pp)",
 }
 
 
@@ -63,7 +64,8 @@ def paper_values() -> dict[str, str]:
     t2 = {m: TABLE2[m]["mean"][0] for m in ("tol", "ft", "e2e")}
     return {"C0": f"about {E2E_STEPS_TO_HIGH_SUCCESS / 1e6:.0f}M steps", "C1": "> 80 % within 6M steps",
             "C2": f"{tol:.1f} pp", "C3": f"{ft:.1f} pp",
-            "C4": f"FT - ToL = {t2['ft'] - t2['tol']:.2f} pp, E2E - FT = {t2['e2e'] - t2['ft']:.2f} pp"}
+            "C4": f"FT - ToL = {t2['ft'] - t2['tol']:.2f} pp, E2E - FT = {t2['e2e'] - t2['ft']:.2f} pp",
+            "C5": "not measured"}
 
 
 def _load(root: Path, cond: Condition) -> dict[str, dict[str, Any]] | None:
