@@ -84,10 +84,9 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
         holds = [m for m in ("tol", "ft", "e2e") if m in real] == order
         out.append("Over realizable states the violation rates are "
                    + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in real.items())
-                   + " (mean over the five properties): the order of the means is "
-                   + " < ".join(METHOD_NAMES[m] for m in order)
-                   + (", as the paper's ToL < FT < E2E (C5 says whether beyond the seed spread)." if holds
-                      else ", not the paper's ToL < FT < E2E."))
+                   + " (mean over the five properties): the order is " + " < ".join(METHOD_NAMES[m] for m in order)
+                   + (", so ToL < FT < E2E holds there for the means (C5 says whether beyond the seed spread)."
+                      if holds else ", so ToL < FT < E2E does not hold there."))
         cert = {m: t2[m]["mean"]["certified"] for m in res.methods}
         if all(v is not None for v in cert.values()):
             out.append("Certified at eps = 0.01 (no perturbation of the inputs up to 15 cm of range makes a "
