@@ -11,7 +11,7 @@ positive = counter-clockwise seen from above, i.e. towards the robot's LEFT.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,10 @@ class SensorLayout:
     goal_angle_encoding: str
     """"unit": (angle/180 + 1)/2 in [0, 1], 0.5 = ahead; "signed": angle/180 in [-1, 1]."""
     goal_distance_scale: float
-    """Goal distance is divided by this (metres) and clipped to 1."""
+    """Goal distance is divided by this (metres), then clipped to `goal_distance_max`."""
+    goal_distance_max: float = 1.0
+    """Upper limit of the normalised goal distance input: 1 keeps it in [0, 1] (the paper's text);
+    the build does not clip, so `released` sets the room's free diagonal over the scale."""
     goal_first: str = "angle"
     """Which goal value comes first after the beams: "angle" or "distance"."""
 
@@ -82,19 +85,31 @@ class SensorLayout:
         hi = [1.0] * self.obs_size
         if self.goal_angle_encoding == "signed":
             lo[self.goal_angle_index] = -1.0
+        hi[self.goal_distance_index] = self.goal_distance_max
         return lo, hi
+
+
+PROGRESS_UNITS = ("metre", "normalised")
+"""What the progress reward's psi multiplies (see `Reward.progress_unit`)."""
 
 
 @dataclass(frozen=True)
 class Reward:
-    """The paper's reward: crash, reach, or psi times the progress towards the goal."""
+    """The paper's reward: crash, reach, or psi (d_{t-1} - d_t), the progress towards the goal."""
 
     crash: float
     """Reward on a collision (ends the episode)."""
     reach: float
     """Reward on reaching the goal tile (ends the episode)."""
     progress_scale: float
-    """psi: reward per metre of decrease of the straight-line goal distance."""
+    """psi: reward per unit (`progress_unit`) of decrease of the straight-line goal distance."""
+    progress_unit: str = "metre"
+    """The unit of d: "metre", or "normalised" = distance / the sensor's goal_distance_scale, the
+    observation's distance input before clipping (the authors' training scripts: psi x 1/25 per metre)."""
+
+    def __post_init__(self) -> None:
+        if self.progress_unit not in PROGRESS_UNITS:
+            raise ValueError(f"progress_unit must be one of {PROGRESS_UNITS}, got {self.progress_unit!r}")
 
 
 @dataclass(frozen=True)
@@ -125,6 +140,13 @@ class Preset:
     @property
     def n_actions(self) -> int:
         return len(self.actions)
+
+    @property
+    def progress_per_metre(self) -> float:
+        """Progress reward for one metre closer to the goal (psi, or psi / goal_distance_scale)."""
+        if self.reward.progress_unit == "metre":
+            return self.reward.progress_scale
+        return self.reward.progress_scale / self.sensor.goal_distance_scale
 
     def action_index(self, name: str) -> int:
         for i, a in enumerate(self.actions):
@@ -180,7 +202,16 @@ PAPER = Preset(
     max_steps=1000,
     spheres_end_episode=True,
     hidden_layers=(64, 64, 64),
-    notes="Paper text: 51 beams/360 deg, 53 inputs in [0,1], 3x64 tanh, -100/+300/10.",
+    notes="Paper text: 51 beams/360 deg, 53 inputs in [0,1], 3x64 tanh, -100/+300/10 per metre.",
+)
+# The paper's psi (d_{t-1} - d_t), psi = 10, names no unit for d. `paper` reads it per metre (the
+# default: the committed results/paper and results/quick were trained with it); `paper-normalised`
+# reads d as the normalised distance input, as the authors' code does. Nothing else differs.
+PAPER_NORMALISED = replace(
+    PAPER,
+    name="paper-normalised",
+    reward=replace(PAPER.reward, progress_unit="normalised"),
+    notes="The paper preset with psi x the change of distance / 67.9 m (its normalised input): 0.147 per metre.",
 )
 
 RELEASED = Preset(
@@ -191,6 +222,9 @@ RELEASED = Preset(
         values_per_beam=3,
         goal_angle_encoding="signed",
         goal_distance_scale=25.0,
+        # The build does not clip distance / 25 (Vector2.Distance of the scaled positions): its upper
+        # limit is the free 48 x 48 m room's diagonal, which no robot-goal pair reaches.
+        goal_distance_max=48.0 * math.sqrt(2.0) / 25.0,
     ),
     # The build teleports 0.4 m or 1.2 deg per 0.02 s step.
     actions=(
@@ -201,7 +235,8 @@ RELEASED = Preset(
         Action("turn_right", turn=-math.radians(60.0)),
         Action("turn_left", turn=math.radians(60.0)),
     ),
-    reward=Reward(crash=-30.0, reach=100.0, progress_scale=10.0),
+    # The training scripts: 10 x (previous - new observation's distance / 25) = 0.4 per metre.
+    reward=Reward(crash=-30.0, reach=100.0, progress_scale=10.0, progress_unit="normalised"),
     control_period=0.02,
     physics_substeps=1,
     max_steps=1500,
@@ -210,7 +245,7 @@ RELEASED = Preset(
     notes="Authors' Unity build and training scripts (see shared/reference).",
 )
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, RELEASED)}
+PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, PAPER_NORMALISED, RELEASED)}
 
 
 def get_preset(name: str) -> Preset:

@@ -163,7 +163,10 @@ class NavWorld:
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
         r = self.preset.reward
-        reward = r.progress_scale * (old_distance - self.goal_distance)
+        if r.progress_unit == "metre":
+            reward = r.progress_scale * (old_distance - self.goal_distance)
+        else:  # the change of distance / scale, unclipped (the build's reward does not clip it either)
+            reward = r.progress_scale * ((old_distance - self.goal_distance) / self.preset.sensor.goal_distance_scale)
         reward = np.where(success, r.reach, np.where(collision, r.crash, reward))  # parked: pose unchanged, 0
         terminated = success | collision
         truncated = ~terminated & (self.steps >= self.preset.max_steps) & live
@@ -214,7 +217,7 @@ class NavWorld:
         distance = np.hypot(delta[:, 0], delta[:, 1])
         a = angle / 180.0
         obs[:, sensor.goal_angle_index] = (a + 1.0) / 2.0 if sensor.goal_angle_encoding == "unit" else a
-        obs[:, sensor.goal_distance_index] = np.minimum(distance / sensor.goal_distance_scale, 1.0)
+        obs[:, sensor.goal_distance_index] = np.minimum(distance / sensor.goal_distance_scale, sensor.goal_distance_max)
         return obs
 
 

@@ -63,7 +63,7 @@ class TrainConfig:
     profile: str = "quick"
     """Budget scale: "paper" (6M steps in all) or "quick" (1/100, rounded to whole batches)."""
     preset: str = "paper"
-    """Agent preset: "paper" (3x64 network) or "released" (the authors' build, 2x64)."""
+    """Agent preset: "paper" (3x64 network), "paper-normalised" (its other progress unit) or "released" (2x64)."""
     num_envs: int = 60
     """Rooms stepped together in one process; must divide frames_per_batch."""
     frames_per_batch: int = 6000
@@ -310,7 +310,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--curriculum", metavar="FILE.toml", help="a user curriculum (replaces --method)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--profile", default="quick", help=f"one of {list(PROFILES)}")
-    p.add_argument("--preset", default="paper", help="paper or released")
+    p.add_argument("--preset", default="paper", help="paper, paper-normalised or released")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -224,9 +224,10 @@ def test_released_layout_matches_the_build():
     assert set(np.unique(rays[:, :2])) <= {0.0, 1.0}
     assert np.all(rays[:, 0] + rays[:, 1] <= 1)
     assert np.all((rays[:, 1] == 1) == (rays[:, 2] == 1.0))
-    assert -1 <= obs[51] <= 1 and 0 <= obs[52] <= 1
+    assert -1 <= obs[51] <= 1 and 0 <= obs[52] <= RELEASED.sensor.goal_distance_max  # the build does not clip
     assert RELEASED.sensor.beam_angles_deg[:3] == (0.0, -22.5, 22.5)
-    assert RELEASED.reward == type(RELEASED.reward)(crash=-30.0, reach=100.0, progress_scale=10.0)
+    assert RELEASED.reward == type(RELEASED.reward)(crash=-30.0, reach=100.0, progress_scale=10.0,
+                                                    progress_unit="normalised")
     # One step forward moves 0.4 m, one turn 1.2 deg, as in the build.
     start = env.world.pose[0].copy()
     env.step(RELEASED.action_index("forward"))

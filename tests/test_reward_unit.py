@@ -1,0 +1,84 @@
+"""The progress reward's unit: per metre (`paper`) or per normalised distance (`paper-normalised`, `released`)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from safenav.preset import PAPER, PAPER_NORMALISED, PRESETS, RELEASED, Reward, get_preset
+from safenav.room import get_room
+from safenav.spawn import Spawn
+from safenav.world import NavWorld
+
+# Free floor of baseEnv (its two boxes sit near (-9.7, -12.5) and (11.5, 11.1)).
+_START, _GOAL = (-15.0, 5.0, 0.0), (15.0, 5.0)
+
+
+def _forward_step(preset, start=_START, goal=_GOAL):
+    """One forward step of a real NavWorld, facing the goal in free space: (reward, d_before, d_after, obs)."""
+    world = NavWorld([get_room("baseEnv")], preset, shortest_paths=False)
+    world.reset_slots(np.array([0]), spawns=[Spawn(robot=start, goal=goal)])
+    before = float(world.goal_distance[0])
+    result = world.step(np.array([preset.action_index("forward")]))
+    assert not result.terminated[0] and not result.truncated[0]
+    return float(result.reward[0]), before, float(world.goal_distance[0]), result.obs[0]
+
+
+def test_the_presets_carry_their_unit():
+    assert PAPER.reward.progress_unit == "metre" and PAPER.progress_per_metre == 10.0
+    assert PAPER_NORMALISED.reward.progress_unit == "normalised"
+    assert PAPER_NORMALISED.progress_per_metre == pytest.approx(10.0 / (48.0 * math.sqrt(2.0)))
+    assert RELEASED.reward.progress_unit == "normalised"
+    assert RELEASED.progress_per_metre == pytest.approx(0.4)  # 10 x change of distance / 25
+    assert get_preset("paper-normalised") is PAPER_NORMALISED
+    # paper-normalised is the paper preset but for the unit: same network, layout, actions, rewards.
+    assert replace(PAPER_NORMALISED, name="paper", reward=PAPER.reward) == PAPER
+    assert PAPER_NORMALISED.reward.crash == PAPER.reward.crash and PAPER_NORMALISED.reward.reach == PAPER.reward.reach
+
+
+def test_an_unknown_unit_is_refused():
+    with pytest.raises(ValueError, match="progress_unit"):
+        Reward(crash=-1.0, reach=1.0, progress_scale=10.0, progress_unit="feet")
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_a_forward_step_pays_the_closed_form(name):
+    preset = PRESETS[name]
+    reward, before, after, _ = _forward_step(preset)
+    moved = before - after
+    # The robot drives at the action's speed for one control period, straight at the goal.
+    assert moved == pytest.approx(preset.actions[preset.action_index("forward")].forward * preset.control_period,
+                                  abs=0.01)
+    scale = preset.reward.progress_scale
+    if preset.reward.progress_unit == "metre":
+        assert reward == np.float32(scale * (before - after))  # bit for bit the per-metre formula
+    else:
+        assert reward == np.float32(scale * ((before - after) / preset.sensor.goal_distance_scale))
+    assert reward == pytest.approx(preset.progress_per_metre * moved, rel=1e-5)
+
+
+def test_released_progress_is_0_4_per_metre():
+    reward, before, after, obs = _forward_step(RELEASED)
+    assert reward / (before - after) == pytest.approx(0.4, rel=1e-5)
+    assert reward == pytest.approx(0.16, abs=0.002)  # 0.4 m per 0.02 s step
+    assert obs[RELEASED.sensor.goal_distance_index] == pytest.approx(after / 25.0, rel=1e-6)
+
+
+def test_released_follows_the_build_beyond_25_metres():
+    # 34 m to the goal: the build's distance input reads 1.36 (no clip) and the progress still pays 0.4/m.
+    reward, before, after, obs = _forward_step(RELEASED, start=(-19.0, 5.0, 0.0), goal=(15.0, 5.0))
+    assert before > 25.0
+    assert obs[RELEASED.sensor.goal_distance_index] == pytest.approx(after / 25.0, rel=1e-6)
+    assert obs[RELEASED.sensor.goal_distance_index] <= RELEASED.sensor.obs_bounds()[1][-1]
+    assert reward / (before - after) == pytest.approx(0.4, rel=1e-5)
+    # The paper's text keeps every input in [0, 1]; its scale (the room's diagonal) is never exceeded anyway.
+    assert PAPER.sensor.obs_bounds()[1] == [1.0] * PAPER.sensor.obs_size
+
+
+def test_paper_normalised_pays_a_68th_of_paper():
+    r_paper, *_ = _forward_step(PAPER)
+    r_norm, *_ = _forward_step(PAPER_NORMALISED)
+    assert r_norm == pytest.approx(r_paper / (48.0 * math.sqrt(2.0)), rel=1e-5)
+    # Same world otherwise: crash and goal rewards, and the same observation after the same step.
+    assert _forward_step(PAPER)[3].tobytes() == _forward_step(PAPER_NORMALISED)[3].tobytes()
