@@ -57,8 +57,24 @@ def build_actor(meta: dict[str, Any]) -> nn.Sequential:
     return mlp(int(meta["obs_size"]), tuple(meta["hidden"]), int(meta["n_actions"]))
 
 
+def model_file(model: str | Path) -> Path:
+    """The file behind a model argument: the vendored file of a reference name (`authors:e2e`,
+    `authors:tol`, `authors:ft`; see safenav_recipes.authors), else the path as given.
+
+    Evaluation and verification both resolve their model arguments here and load torch actors with
+    `load_actor`, so a reference name works wherever a checkpoint does.
+    """
+    from .authors import authors_file, is_authors_name
+
+    return authors_file(model) if is_authors_name(model) else Path(model)
+
+
 def load_actor(path: str | Path) -> tuple[nn.Sequential, dict[str, Any]]:
-    """The actor network (logits out) of a checkpoint, in eval mode, and its meta."""
+    """The actor network (logits out) of a checkpoint or a reference name, in eval mode, and its meta."""
+    from .authors import is_authors_name, load_authors_actor
+
+    if is_authors_name(path):
+        return load_authors_actor(path)
     data = load_checkpoint(path)
     actor = build_actor(data["meta"])
     try:
@@ -66,3 +82,10 @@ def load_actor(path: str | Path) -> tuple[nn.Sequential, dict[str, Any]]:
     except RuntimeError as e:
         raise CheckpointError(f"{path}: actor weights do not fit its meta: {e}") from None
     return actor.eval(), data["meta"]
+
+
+def model_preset(model: str | Path) -> str | None:
+    """The preset a checkpoint or reference network was trained for; None for an ONNX file (no meta)."""
+    if model_file(model).suffix.lower() == ".onnx":
+        return None
+    return str(load_actor(model)[1]["preset"])

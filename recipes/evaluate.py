@@ -26,7 +26,8 @@ def _names(text: str) -> tuple[str, ...]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The evaluation options, shared by this script and `artifact evaluate`."""
     p.add_argument("checkpoints", nargs="+", metavar="CHECKPOINT",
-                   help="safenav checkpoints (.pt) or ONNX actors (.onnx)")
+                   help="safenav checkpoints (.pt), ONNX actors (.onnx, any batch dimension), or the authors' "
+                        "released networks authors:e2e, authors:tol, authors:ft (released preset)")
     p.add_argument("--rooms", type=_names, default=TEST_ROOMS,
                    help=f"comma-separated rooms or room files (default: {','.join(TEST_ROOMS)})")
     p.add_argument("--seeds", type=_ints, default=(0, 1, 2), help="comma-separated evaluation seeds (default 0,1,2)")

@@ -33,7 +33,7 @@ from safenav.spawn import Spawn, draw_spawn
 from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
 
 from .atomic import atomic_path, write_json, write_text
-from .checkpoint import CheckpointError, load_actor
+from .checkpoint import CheckpointError, load_actor, model_file
 
 TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
 """The paper's test rooms: the last training room and the five unseen ones."""
@@ -107,9 +107,9 @@ class PolicySource:
     """A checked actor file: what workers load (picklable, unlike the networks)."""
 
     path: str
-    """File path as given; also the `checkpoint` column of the results."""
+    """File path or reference name (`authors:tol`) as given; also the `checkpoint` column of the results."""
     kind: str
-    """"torch" (a safenav checkpoint) or "onnx"."""
+    """"torch" (a safenav checkpoint or a reference network) or "onnx"."""
     preset: str
     """Preset the actor was trained for."""
     obs_size: int
@@ -142,8 +142,12 @@ def _onnx_session(path: str):
 
 
 def check_policy(path: str | Path, onnx_preset: str = "paper") -> PolicySource:
-    """Open an actor file and check that it fits its preset; raise EvaluationError naming what does not."""
-    p = Path(path)
+    """Open an actor file (or a reference name such as `authors:tol`) and check that it fits its preset;
+    raise EvaluationError naming what does not."""
+    try:
+        p = model_file(path)
+    except CheckpointError as e:
+        raise EvaluationError(str(e)) from None
     if not p.is_file():
         raise EvaluationError(f"{path}: checkpoint not found")
     if p.suffix == ".onnx":
@@ -158,10 +162,13 @@ def check_policy(path: str | Path, onnx_preset: str = "paper") -> PolicySource:
         obs_size, n_actions = ins[0].shape[1], outs[0].shape[1]
         if not isinstance(obs_size, int) or not isinstance(n_actions, int):
             raise EvaluationError(f"{path}: ONNX actor has symbolic sizes {ins[0].shape} -> {outs[0].shape}")
+        batch_in, batch_out = ins[0].shape[0], outs[0].shape[0]
+        if isinstance(batch_in, int) and (batch_in < 1 or isinstance(batch_out, int) and batch_out != batch_in):
+            raise EvaluationError(f"{path}: ONNX actor maps a batch of {batch_in} rows to {batch_out} rows of logits")
     else:
         kind = "torch"
         try:
-            _, meta = load_actor(p)
+            _, meta = load_actor(path)
         except CheckpointError as e:
             raise EvaluationError(str(e)) from None
         preset_name, obs_size, n_actions = str(meta["preset"]), int(meta["obs_size"]), int(meta["n_actions"])
@@ -184,9 +191,20 @@ def load_policy(source: PolicySource) -> Policy:
         sess = _onnx_session(source.path)
         name = sess.get_inputs()[0].name
         dtype = np.float64 if sess.get_inputs()[0].type == "tensor(double)" else np.float32
+        # A fixed batch dimension (commonly 1: the default export, VNN-COMP's networks) is honoured by
+        # feeding the model that many rows at a time; a symbolic one takes the whole batch at once.
+        batch = sess.get_inputs()[0].shape[0]
+        fixed = batch if isinstance(batch, int) else 0
 
         def onnx_policy(obs: np.ndarray) -> np.ndarray:
-            return np.asarray(sess.run(None, {name: obs.astype(dtype, copy=False)})[0], np.float64)
+            x = obs.astype(dtype, copy=False)
+            if not fixed:
+                return np.asarray(sess.run(None, {name: x})[0], np.float64)
+            n = len(x)
+            padded = np.zeros((-(-n // fixed) * fixed, x.shape[1]), dtype)  # whole chunks; pad rows are dropped
+            padded[:n] = x
+            chunks = [sess.run(None, {name: padded[i:i + fixed]})[0] for i in range(0, len(padded), fixed)]
+            return np.concatenate(chunks).astype(np.float64)[:n]
 
         return onnx_policy
 

@@ -11,7 +11,7 @@ from safenav_artifact.cli import EXIT_FAILED, BadInput
 
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="export a checkpoint's actor to ONNX", description=__doc__)
-    p.add_argument("checkpoint", help="a training checkpoint (.pt)")
+    p.add_argument("checkpoint", help="a training checkpoint (.pt), or authors:e2e, authors:tol, authors:ft")
     p.add_argument("out", help="ONNX file to write")
     p.add_argument("--tol", type=float, default=1e-5, help="largest allowed |onnx - torch| logit difference")
     p.add_argument("--json", action="store_true", help="print the check as one JSON object")

@@ -25,12 +25,16 @@ MODES = ("estimate", "bracket", "prove")
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="violation rates of a network (estimate, certified bracket, ProVe)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, help="actor as .onnx, or a training checkpoint")
+    p.add_argument("--model", required=True,
+                   help="actor as .onnx, a training checkpoint, or one of the authors' released networks "
+                        "authors:e2e, authors:tol, authors:ft (released layout)")
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--theta", help='"all" or indices such as "0,2" of the paper\'s Theta properties')
     which.add_argument("--property", action="append", metavar="FILE.vnnlib", help="a VNN-LIB property (repeatable)")
     p.add_argument("--properties-file", help="TOML file of properties by meaning (default: the paper's)")
-    p.add_argument("--preset", default="paper", help="observation layout and action table for --theta (paper|released)")
+    p.add_argument("--preset", default=None,
+                   help="observation layout and action table for --theta (paper|paper-normalised|released; "
+                        "default: the model's own preset, paper for ONNX files)")
     p.add_argument("--mode", default="estimate,bracket", help="comma list of estimate, bracket, prove")
     p.add_argument("--half-width", type=float, default=0.001, help="estimate half-width (default 0.001 = +-0.1 %%)")
     p.add_argument("--confidence", type=float, default=0.99, help="confidence level of the estimate interval")
@@ -100,6 +104,10 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput("--prove-estimator must be sample or interval")
     try:
         net = V.load_network(args.model)
+        if args.preset is None and not args.property:
+            from safenav_recipes.checkpoint import model_preset
+
+            args.preset = model_preset(args.model) or "paper"
         problems = _problems(args, V, net.n_out)
         for p in problems:
             V.check_dimensions(p, net.n_in, net.n_out)

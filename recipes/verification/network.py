@@ -220,14 +220,18 @@ def to_onnx(net: Network, path: str | Path) -> None:
 
 
 def load_network(path: str | Path) -> Network:
-    """A network from an .onnx file, or from a training checkpoint via safenav_recipes.checkpoint."""
-    path = Path(path)
-    if not path.exists():
-        raise VerificationInputError(f"{path}: no such file")
-    if path.suffix.lower() == ".onnx":
-        return load_onnx(path)
-    from safenav_recipes.checkpoint import CheckpointError, load_actor
+    """A network from an .onnx file, or from a training checkpoint or a reference name (`authors:e2e`)
+    via safenav_recipes.checkpoint."""
+    from safenav_recipes.checkpoint import CheckpointError, load_actor, model_file
 
+    try:
+        file = model_file(path)
+    except CheckpointError as e:
+        raise VerificationInputError(str(e)) from None
+    if not file.exists():
+        raise VerificationInputError(f"{path}: no such file")
+    if file.suffix.lower() == ".onnx":
+        return load_onnx(file)
     try:
         actor, _meta = load_actor(path)
     except CheckpointError as e:
