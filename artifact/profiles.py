@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -33,9 +33,16 @@ class Profile:
     """Confidence level of that interval."""
     bracket_boxes: int
     """Sub-boxes bounded per property for the certified bracket (a box budget keeps results bit-identical)."""
+    preset: str = "paper"
+    """Agent preset of the trained runs (safenav.preset): the world, the reward and the network size."""
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["preset"] == "paper":
+            # Left out for the default, so the records of runs made before presets were a profile field
+            # (results/paper, results/quick) keep their keys.
+            del d["preset"]
+        return d
 
 
 _TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
@@ -52,7 +59,14 @@ QUICK = Profile(
     verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_boxes=2048,
 )
 
-PROFILES = {p.name: p for p in (PAPER, QUICK)}
+# The paper's protocol in the other worlds: the same budgets (1M / 2M / 3M, E2E 6M), seeds, rooms and
+# verification; only the preset differs. Results go to results/<name>/.
+PAPER_NORMALISED = replace(PAPER, name="paper-normalised", preset="paper-normalised")
+"""The paper preset with its other progress unit (10 x the change of distance / 67.9 m)."""
+RELEASED = replace(PAPER, name="released", preset="released")
+"""The authors' build: 17 x 3 rays, the build's actions, 2 x 64 network, -30 / +100 / 0.4 per metre, 1500 steps."""
+
+PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED)}
 
 
 def get_profile(name: str) -> Profile:

@@ -120,7 +120,8 @@ def write_report(out: Path, profile: dict) -> dict[str, Any]:
             for m in methods}
     succ = {m: {r: np.array([ev[run][r]["success_rate"] for mm, _, run in runs if mm == m]) for r in rooms}
             for m in methods}
-    dev = {m: {r: np.array([ev[run][r]["deviation_mean"] for mm, _, run in runs if mm == m]) for r in rooms}
+    # float: a room without a successful episode has no deviation (null in the summary, NaN here).
+    dev = {m: {r: np.array([ev[run][r]["deviation_mean"] for mm, _, run in runs if mm == m], float) for r in rooms}
            for m in methods}
     difficulty = {r: ev[runs[0][2]][r] for r in rooms}
     order = sorted(rooms, key=lambda r: difficulty[r]["obstacle_area_m2"])
@@ -301,7 +302,9 @@ def _write_markdown(out: Path, profile: dict, t1, t2, t2_methods, claims, findin
         *([f"**This is the `{profile['name']}` profile**: training budgets are scaled by the profile "
            f"(`{profile['train_profile']}`) and {profile['eval_episodes']} episodes per room and seed are run. "
            "It checks that the pipeline works end to end; its verdicts say nothing about the paper's claims. "
-           "See results/paper/ for the full-scale run.", ""] if profile["name"] != "paper" else []),
+           "See results/paper/ for the full-scale run.", ""] if profile["train_profile"] != "paper" else []),
+        *([f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, Presets; "
+           "docs/fidelity.md).", ""] if profile.get("preset", "paper") != "paper" else []),
         "## Claims", "", "| claim | paper | this reproduction | 95 % CI | verdict |", "|---|---|---|---|---|",
     ]
     for c in claims:

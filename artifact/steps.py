@@ -35,8 +35,10 @@ def build_steps(profile: Profile) -> list[Step]:
     for method in profile.methods:
         for seed in profile.train_seeds:
             name = run_name(method, seed)
-            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step",
-                              {"method": method, "seed": seed, "profile": profile.train_profile}, kind="remote"))
+            train = {"method": method, "seed": seed, "profile": profile.train_profile}
+            if profile.preset != "paper":  # the default stays out, so paper-preset step keys are unchanged
+                train["preset"] = profile.preset
+            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, kind="remote"))
             steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
                 "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
@@ -60,7 +62,8 @@ def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     from safenav_recipes.train import TrainConfig, config_hash, train
 
     run_dir = out / "runs" / run_name(config["method"], config["seed"])
-    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"], out=str(run_dir))
+    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"],
+                      preset=config.get("preset", "paper"), out=str(run_dir))
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)

@@ -1,15 +1,19 @@
 """The progress reward's unit: per metre (`paper`) or per normalised distance (`paper-normalised`, `released`)."""
 
+import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from safenav.preset import PAPER, PAPER_NORMALISED, PRESETS, RELEASED, Reward, get_preset
 from safenav.room import get_room
 from safenav.spawn import Spawn
 from safenav.world import NavWorld
+from safenav_recipes.checkpoint import load_actor
 
 # Free floor of baseEnv (its two boxes sit near (-9.7, -12.5) and (11.5, 11.1)).
 _START, _GOAL = (-15.0, 5.0, 0.0), (15.0, 5.0)
@@ -82,3 +86,61 @@ def test_paper_normalised_pays_a_68th_of_paper():
     assert r_norm == pytest.approx(r_paper / (48.0 * math.sqrt(2.0)), rel=1e-5)
     # Same world otherwise: crash and goal rewards, and the same observation after the same step.
     assert _forward_step(PAPER)[3].tobytes() == _forward_step(PAPER_NORMALISED)[3].tobytes()
+
+
+# -- the presets in the pipeline ------------------------------------------------
+
+
+def test_the_profiles_carry_their_preset_and_keep_the_paper_keys():
+    from safenav_artifact.pipeline import Pipeline
+    from safenav_artifact.profiles import PAPER as PAPER_PROFILE
+    from safenav_artifact.profiles import PROFILES, QUICK
+    from safenav_artifact.steps import build_steps
+
+    for name, preset in (("paper", "paper"), ("quick", "paper"), ("paper-normalised", "paper-normalised"),
+                         ("released", "released")):
+        assert PROFILES[name].preset == preset
+    for name in ("paper-normalised", "released"):
+        p = PROFILES[name]
+        # The paper's protocol, only in another world.
+        assert replace(p, name="paper", preset="paper") == PAPER_PROFILE
+        train = [s for s in build_steps(p) if s.id.startswith("train/")]
+        assert len(train) == 9 and all(s.config["preset"] == name and s.config["profile"] == "paper" for s in train)
+    # The default preset stays out of the step configurations, so the committed records keep their keys.
+    for profile, folder in ((QUICK, "quick"), (PAPER_PROFILE, "paper")):
+        assert "preset" not in profile.as_dict()
+        assert all("preset" not in s.config for s in build_steps(profile))
+        committed = Path(__file__).resolve().parents[1] / "results" / folder
+        assert Pipeline(build_steps(profile), committed).pending() == []
+
+
+def test_a_tiny_released_pipeline_runs_end_to_end(tmp_path):
+    from safenav_artifact.pipeline import Pipeline
+    from safenav_artifact.profiles import RELEASED as RELEASED_PROFILE
+    from safenav_artifact.steps import build_steps
+
+    tiny = replace(RELEASED_PROFILE, name="tiny-released", train_profile="quick", train_seeds=(0,),
+                   eval_rooms=("finalEnv", "envTest1"), eval_seeds=(0,), eval_episodes=3, verify_models=1,
+                   verify_half_width=0.05, bracket_boxes=16)
+    records = Pipeline(build_steps(tiny), tmp_path).run(jobs=1)
+    assert len(records) == 3 * 3 + 1
+    for method in ("e2e", "tol", "ft"):
+        run = tmp_path / "runs" / f"{method}-s0"
+        assert json.loads((run / "config.json").read_text())["preset"] == "released"
+        actor, meta = load_actor(run / "checkpoints" / "best-1.pt")
+        assert meta["preset"] == "released" and meta["hidden"] == [64, 64] and meta["obs_size"] == 53
+        summary = json.loads((tmp_path / "eval" / f"{method}-s0" / "summary.json").read_text())
+        assert {r["preset"] for r in summary["summary"]} == {"released"}
+        assert sum(r["episodes"] for r in summary["summary"]) == 6
+        rows = json.loads((tmp_path / "verify" / f"{method}-s0.json").read_text())["rows"]
+        assert len(rows) == 5  # Theta0..Theta4 compiled to the released layout
+    report = (tmp_path / "REPORT.md").read_text()
+    assert "`released` preset" in report
+    # The evaluation ran the build's world: progress telescopes to 0.4 x (start - final distance), and the
+    # last step pays -30 / +100 instead of its progress (at most 0.4 m of it), or nothing at the 1500-step cap.
+    episodes = pq.read_table(tmp_path / "eval" / "e2e-s0" / "episodes.parquet").to_pylist()
+    for e in episodes:
+        assert e["steps"] <= 1500
+        start = math.hypot(e["start_x"] - e["goal_x"], e["start_y"] - e["goal_y"])
+        end = {"success": 100.0, "collision": -30.0, "timeout": 0.0}[e["outcome"]]
+        assert abs(e["episode_return"] - end - 0.4 * (start - e["final_goal_distance"])) <= 0.17, e

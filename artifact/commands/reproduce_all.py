@@ -20,7 +20,9 @@ from safenav_artifact.cli import EXIT_FAILED, BadInput
 
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="run the whole pipeline: train, evaluate, verify, report", description=__doc__)
-    p.add_argument("--profile", default="paper", help="paper (the paper's budgets; default) or quick (~4 minutes on 2 cores)")
+    p.add_argument("--profile", default="paper",
+                   help="paper (the paper's budgets; default), quick (~4 minutes on 2 cores), paper-normalised "
+                        "(the paper's budgets, progress in normalised distance) or released (the authors' build)")
     p.add_argument("--jobs", type=int, default=2, help="steps run at once (default: 2, this machine's cores)")
     p.add_argument("--out", default=None, help="output folder (default: results/<profile>)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
