@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 
 @dataclass(frozen=True)
@@ -33,13 +33,20 @@ class Profile:
     """Confidence level of that interval."""
     bracket_boxes: int
     """Sub-boxes bounded per property for the certified bracket (a box budget keeps results bit-identical)."""
+    preset: str = "paper"
+    """Agent preset of the trained runs (safenav.preset): the world, the reward and the network size."""
     realizable_states: int = 10_000
     """States the robot can meet in the test rooms, per property, over which the violation rate is measured."""
     certify_states: int = 1_000
     """Of those, per property, the states whose certified radius is computed."""
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["preset"] == "paper":
+            # Left out for the default, so the records of runs made before presets were a profile field
+            # (results/paper, results/quick) keep their keys.
+            del d["preset"]
+        return d
 
 
 _TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
@@ -57,7 +64,14 @@ QUICK = Profile(
     realizable_states=2_000, certify_states=200,
 )
 
-PROFILES = {p.name: p for p in (PAPER, QUICK)}
+# The paper's protocol in the other worlds: the same budgets (1M / 2M / 3M, E2E 6M), seeds, rooms and
+# verification; only the preset differs. Results go to results/<name>/.
+PAPER_NORMALISED = replace(PAPER, name="paper-normalised", preset="paper-normalised")
+"""The paper preset with its other progress unit (10 x the change of distance / 67.9 m)."""
+RELEASED = replace(PAPER, name="released", preset="released")
+"""The authors' build: 17 x 3 rays, the build's actions, 2 x 64 network, -30 / +100 / 0.4 per metre, 1500 steps."""
+
+PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED)}
 
 
 def get_profile(name: str) -> Profile:

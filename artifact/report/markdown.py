@@ -108,7 +108,10 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations) -> None:
         f"seeds are 95 % percentile bootstraps over the {n_seeds} training seeds (crude with so few seeds). "
         "Differences of rates are in percentage points (pp).", "",
     ]
-    if profile["name"] not in ("paper", "paper-normalised", "released", "authors"):
+    if profile.get("preset", "paper") != "paper":
+        lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
+                  "Presets; docs/fidelity.md).", ""]
+    if profile["train_profile"] != "paper":
         lines += [f"**This is the `{profile['name']}` profile**: training budgets are scaled by the profile "
                   f"(`{profile['train_profile']}`) and {profile['eval_episodes']} episodes per room and seed are "
                   "run. It checks that the pipeline works end to end; its verdicts say nothing about the paper's "
