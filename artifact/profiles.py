@@ -39,6 +39,8 @@ class Profile:
     """States the robot can meet in the test rooms, per property, over which the violation rate is measured."""
     certify_states: int = 1_000
     """Of those, per property, the states whose certified radius is computed."""
+    reference_policies: bool = False
+    """Also evaluate and verify the authors' released networks (authors:e2e, :tol, :ft; released preset only)."""
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -46,6 +48,8 @@ class Profile:
             # Left out for the default, so the records of runs made before presets were a profile field
             # (results/paper, results/quick) keep their keys.
             del d["preset"]
+        if not d["reference_policies"]:
+            del d["reference_policies"]  # likewise
         return d
 
 
@@ -68,7 +72,7 @@ QUICK = Profile(
 # verification; only the preset differs. Results go to results/<name>/.
 PAPER_NORMALISED = replace(PAPER, name="paper-normalised", preset="paper-normalised")
 """The paper preset with its other progress unit (10 x the change of distance / 67.9 m)."""
-RELEASED = replace(PAPER, name="released", preset="released")
+RELEASED = replace(PAPER, name="released", preset="released", reference_policies=True)
 """The authors' build: 17 x 3 rays, the build's actions, 2 x 64 network, -30 / +100 / 0.4 per metre, 1500 steps."""
 
 PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED)}

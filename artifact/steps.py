@@ -23,8 +23,14 @@ def run_name(method: str, seed: int) -> str:
     return f"{method}-s{seed}"
 
 
+REFERENCE_METHODS = ("e2e", "tol", "ft")
+"""The authors' released networks, one per method: run names "authors-<method>", models "authors:<method>"."""
+
+
 def parse_run_name(name: str) -> tuple[str, int]:
-    """The inverse of `run_name`."""
+    """The inverse of `run_name`; a reference network ("authors-tol") has seed 0."""
+    if name.startswith("authors-"):
+        return name, 0
     method, seed = name.rsplit("-s", 1)
     return method, int(seed)
 
@@ -46,13 +52,32 @@ def build_steps(profile: Profile) -> list[Step]:
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
-                "estimate_seed": 0, "rooms": list(profile.eval_rooms),
-                "realizable_states": profile.realizable_states, "certify_states": profile.certify_states,
-                "realizable_seed": 0,
+                "estimate_seed": 0,
             }, deps=(f"train/{name}",), kind="remote"))
+            steps.append(_states_step(profile, name, {"models": profile.verify_models}, (f"train/{name}",)))
+    if profile.reference_policies:
+        for method in REFERENCE_METHODS:
+            name = f"authors-{method}"
+            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
+                "run": name, "model": f"authors:{method}", "rooms": list(profile.eval_rooms),
+                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes}, kind="remote"))
+            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
+                "run": name, "model": f"authors:{method}", "models": 1, "half_width": profile.verify_half_width,
+                "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
+                "estimate_seed": 0}, kind="remote"))
+            steps.append(_states_step(profile, name, {"model": f"authors:{method}", "models": 1}, ()))
     every = tuple(s.id for s in steps)
     steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every))
     return steps
+
+
+def _states_step(profile: Profile, run: str, which: dict[str, Any], deps: tuple[str, ...]) -> Step:
+    """Violation rates over realizable states and local certificates: a step of its own, so that the box
+    verification's records (and their keys) stay as they were."""
+    return Step(f"states/{run}", "safenav_artifact.steps:states_step", {
+        "run": run, **which, "confidence": profile.verify_confidence, "rooms": list(profile.eval_rooms),
+        "realizable_states": profile.realizable_states, "certify_states": profile.certify_states,
+        "realizable_seed": 0}, deps=deps, kind="remote")
 
 
 # -- train ----------------------------------------------------------------------
@@ -86,14 +111,23 @@ def _best_checkpoints(out: Path, run: str, k: int) -> list[Path]:
     return paths
 
 
+def _model_paths(out: Path, config: dict[str, Any], k: int) -> list[Path | str]:
+    """What a step tests: a run's k best checkpoints, a named checkpoint, or a reference network's name."""
+    model = config.get("model", "best")
+    if model.startswith("authors:"):
+        return [model]
+    if model == "best":
+        return _best_checkpoints(out, config["run"], k)
+    return [out / "runs" / config["run"] / "checkpoints" / f"{model}.pt"]
+
+
 # -- evaluate -------------------------------------------------------------------
 
 
 def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     from safenav_recipes.evaluation import EvalConfig, evaluate, write_results
 
-    ckpt = _best_checkpoints(out, config["run"], 1)[0] if config["model"] == "best" else \
-        out / "runs" / config["run"] / "checkpoints" / f"{config['model']}.pt"
+    ckpt = _model_paths(out, config, 1)[0]
     cfg = EvalConfig(rooms=tuple(config["rooms"]), seeds=tuple(config["eval_seeds"]),
                      episodes=config["episodes"], workers=1)
     result = evaluate([str(ckpt)], cfg)
@@ -125,20 +159,18 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     rows = []
-    state_sets: dict[str, Any] = {}  # per preset: every model of the run is judged on the same states
-    for path in _best_checkpoints(out, config["run"], config["models"]):
+    for path in _model_paths(out, config, config["models"]):
         actor, meta = load_actor(path)
         net = from_torch(actor)
         props = compile_properties(get_preset(meta["preset"]))
         estimates = violation_rates(net, list(props), EstimateConfig(
             half_width=config["half_width"], confidence=config["confidence"], seed=config["estimate_seed"]))
-        realizable = _realizable_rows(net, meta["preset"], config, state_sets)
-        for i, (prop, est) in enumerate(zip(props, estimates, strict=True)):
+        for prop, est in zip(props, estimates, strict=True):
             br = certified_bracket(net, prop, BracketConfig(time_budget=math.inf, max_boxes=config["bracket_boxes"]))
-            rows.append({"model": path.name, "step": meta.get("step"), "property": prop.name,
+            rows.append({"model": Path(path).name, "step": meta.get("step"), "property": prop.name,
                          "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
                          "samples": est.samples, "bracket_lower": br.lower, "bracket_upper": br.upper,
-                         "boxes": br.boxes, **(realizable[i] if realizable else {})})
+                         "boxes": br.boxes})
     method, seed = parse_run_name(config["run"])
     metrics = {f"{p}/violation_rate": sum(r["estimate"] for r in rows if r["property"] == p)
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
@@ -148,11 +180,37 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     return {"file": str(target.relative_to(out))}
 
 
-def _realizable_rows(net, preset_name: str, config: dict[str, Any], state_sets: dict[str, Any]) -> list[dict] | None:
-    """Per property (file order): the rate over realizable states and the certified fractions (None when the
-    step's configuration asks for none)."""
-    if not config.get("realizable_states"):
-        return None
+def states_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Per model and property: the violation rate over realizable states and the certified fractions."""
+    import torch
+
+    from safenav_recipes.atomic import write_json
+    from safenav_recipes.checkpoint import load_actor
+    from safenav_recipes.verification import compile_properties, from_torch
+
+    torch.set_num_threads(1)
+    rows = []
+    state_sets: dict[str, Any] = {}  # per preset: every model of the run is judged on the same states
+    for path in _model_paths(out, config, config["models"]):
+        actor, meta = load_actor(path)
+        net = from_torch(actor)
+        from safenav.preset import get_preset
+
+        props = compile_properties(get_preset(meta["preset"]))
+        for prop, row in zip(props, _realizable_rows(net, meta["preset"], config, state_sets), strict=True):
+            rows.append({"model": Path(path).name, "property": prop.name, **row})
+    method, seed = parse_run_name(config["run"])
+    metrics = {f"{p}/realizable_violation_rate": float(sum(r["realizable"]["rate"] or 0.0 for r in rows
+                                                          if r["property"] == p))
+               / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
+    log_step_summary(out, "states", method, seed, config, metrics)
+    target = out / "verify" / f"{config['run']}-states.json"
+    write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
+    return {"file": str(target.relative_to(out))}
+
+
+def _realizable_rows(net, preset_name: str, config: dict[str, Any], state_sets: dict[str, Any]) -> list[dict]:
+    """Per property (file order): the rate over realizable states and the certified fractions."""
     from safenav.preset import get_preset
     from safenav_recipes.verification import certify as C
     from safenav_recipes.verification import load_properties

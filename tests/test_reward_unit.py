@@ -103,7 +103,7 @@ def test_the_profiles_carry_their_preset_and_keep_the_paper_keys():
     for name in ("paper-normalised", "released"):
         p = PROFILES[name]
         # The paper's protocol, only in another world.
-        assert replace(p, name="paper", preset="paper") == PAPER_PROFILE
+        assert replace(p, name="paper", preset="paper", reference_policies=False) == PAPER_PROFILE
         train = [s for s in build_steps(p) if s.id.startswith("train/")]
         assert len(train) == 9 and all(s.config["preset"] == name and s.config["profile"] == "paper" for s in train)
     # The default preset stays out of the step configurations, so the committed records keep their keys.
@@ -111,7 +111,9 @@ def test_the_profiles_carry_their_preset_and_keep_the_paper_keys():
         assert "preset" not in profile.as_dict()
         assert all("preset" not in s.config for s in build_steps(profile))
         committed = Path(__file__).resolve().parents[1] / "results" / folder
-        assert Pipeline(build_steps(profile), committed).pending() == []
+        # Only steps that did not exist when those results were made may be pending (and the report after them).
+        pending = Pipeline(build_steps(profile), committed).pending()
+        assert not [sid for sid in pending if sid.split("/")[0] in ("train", "evaluate", "verify")], pending
 
 
 def test_a_tiny_released_pipeline_runs_end_to_end(tmp_path):
@@ -121,9 +123,11 @@ def test_a_tiny_released_pipeline_runs_end_to_end(tmp_path):
 
     tiny = replace(RELEASED_PROFILE, name="tiny-released", train_profile="quick", train_seeds=(0,),
                    eval_rooms=("finalEnv", "envTest1"), eval_seeds=(0,), eval_episodes=3, verify_models=1,
-                   verify_half_width=0.05, bracket_boxes=16)
+                   verify_half_width=0.05, bracket_boxes=16, realizable_states=50, certify_states=5)
     records = Pipeline(build_steps(tiny), tmp_path).run(jobs=1)
-    assert len(records) == 3 * 3 + 1
+    assert len(records) == 3 * 4 + 3 * 3 + 1  # the trained runs, the authors' three networks, the report
+    states = json.loads((tmp_path / "verify" / "authors-tol-states.json").read_text())["rows"]
+    assert len(states) == 5 and all(r["realizable"]["states"] == 50 for r in states)
     for method in ("e2e", "tol", "ft"):
         run = tmp_path / "runs" / f"{method}-s0"
         assert json.loads((run / "config.json").read_text())["preset"] == "released"
@@ -136,6 +140,11 @@ def test_a_tiny_released_pipeline_runs_end_to_end(tmp_path):
         assert len(rows) == 5  # Theta0..Theta4 compiled to the released layout
     report = (tmp_path / "REPORT.md").read_text()
     assert "`released` preset" in report
+    # The authors' networks: their own rows in Table 1 and Table 2, and their claims beside the runs'.
+    assert "ToL, the authors' network" in (tmp_path / "tables" / "table1_collision_gain.md").read_text()
+    assert "FT, the authors' network" in (tmp_path / "tables" / "table2_violation_rate.md").read_text()
+    ref = json.loads((tmp_path / "tables" / "authors_claims.json").read_text())["claims"]
+    assert [c["id"] for c in ref] == ["C2", "C3"] and "the authors' networks here" in report
     # The evaluation ran the build's world: progress telescopes to 0.4 x (start - final distance), and the
     # last step pays -30 / +100 instead of its progress (at most 0.4 m of it), or nothing at the 1500-step cap.
     episodes = pq.read_table(tmp_path / "eval" / "e2e-s0" / "episodes.parquet").to_pylist()

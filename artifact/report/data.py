@@ -35,6 +35,8 @@ class FolderResults:
     """verify/<run>.json rows (one per model and property)."""
     records: list[dict[str, Any]]
     """steps/**/*.json: the pipeline's step records (times)."""
+    reference: dict[str, dict[str, Any]]
+    """The authors' released networks, by method, where the folder holds them: {"evals", "verify"}."""
 
     @property
     def methods(self) -> list[str]:
@@ -71,9 +73,31 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
         curves={run: _metrics(out / "runs" / run / "metrics.csv") for run in runs},
         evals={run: {row["room"]: row for row in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]}
                for run in runs},
-        verify={run: json.loads((out / "verify" / f"{run}.json").read_text())["rows"] for run in runs},
+        verify={run: _verify_rows(out, run) for run in runs},
         records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
+        reference=_reference(out),
     )
+
+
+def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
+    """verify/<run>.json rows, with the realizable-state rates of verify/<run>-states.json merged in."""
+    rows = json.loads((out / "verify" / f"{run}.json").read_text())["rows"]
+    states = out / "verify" / f"{run}-states.json"
+    if states.exists():
+        extra = {(r["model"], r["property"]): r for r in json.loads(states.read_text())["rows"]}
+        rows = [{**r, **{k: v for k, v in extra.get((r["model"], r["property"]), {}).items()
+                         if k not in ("model", "property")}} for r in rows]
+    return rows
+
+
+def _reference(out: Path) -> dict[str, dict[str, Any]]:
+    found = {}
+    for m in ("e2e", "tol", "ft"):
+        summary, verify = out / "eval" / f"authors-{m}" / "summary.json", out / "verify" / f"authors-{m}.json"
+        if summary.exists() and verify.exists():
+            found[m] = {"evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
+                        "verify": _verify_rows(out, f"authors-{m}")}
+    return found if len(found) == 3 else {}
 
 
 def _metrics(path: Path) -> dict[str, np.ndarray]:

@@ -16,6 +16,7 @@ from ..paper_numbers import METHOD_NAMES
 from . import claims as claim_rules
 from .data import FolderResults, load_folder
 from .figures import testing_figure, training_figure
+from .reference_policies import measure_reference_claims
 from .tables import PROPERTIES, table1, table2
 
 CLAIMS_FILE = "claims.json"
@@ -30,8 +31,9 @@ def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     training_figure(res, _stage_rooms(res))
     testing_figure(res)
     claims = claim_rules.measure_claims(res)
+    reference = measure_reference_claims(res.out, res.unseen) if res.reference else []
     write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims)})
-    _write_markdown(res, t1, t2, claims, _observations(res, t2))
+    _write_markdown(res, t1, t2, claims, _observations(res, t2), reference)
     listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
                for k in ("tables", "figures")}
     return {**listing, "claims": claims}
@@ -98,7 +100,7 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
     return out
 
 
-def _write_markdown(res: FolderResults, t1, t2, claims, observations) -> None:
+def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference) -> None:
     profile, out = res.profile, res.out
     n_seeds = len(profile["train_seeds"])
     lines = [
@@ -124,6 +126,15 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations) -> None:
               "direction, *refuted* when it excludes the paper's own effect (or lies wholly outside the claim's "
               "margin), *inconclusive* otherwise. Per claim: "
               + "; ".join(f"{c['id']}: {c['rule']}" for c in claims) + ".", ""]
+    if reference:
+        lines += ["The authors' released networks (one network per method, each trained once in the authors' "
+                  "build, run here in this world with sampled actions), compared on the same seeded episodes:", "",
+                  "| | claim | paper | the authors' networks here | 95 % CI (episodes) | verdict |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {c['id']} | {c['claim']} | {c['paper']} | {c['effect']} | {format_ci(c['ci95'])} | "
+                  f"**{c['verdict']}** |" for c in reference]
+        lines += ["", "Their interval covers the evaluation's noise only: with one network per method it cannot "
+                  "say how much of the difference a second training run would keep.", ""]
     open_claims = [c for c in claims if c["verdict"] != claim_rules.CONFIRMED]
     if open_claims:
         lines += ["What would settle the claims that are not confirmed:", ""]

@@ -53,6 +53,15 @@ def table1(res: FolderResults) -> dict[str, dict[str, float]]:
         gains[m] = g
         rows.append([METHOD_NAMES[m]] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})" for r in res.rooms]
                     + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
+    ref = res.reference
+    for m in [m for m in ("tol", "ft") if ref]:  # the authors' released networks: one network per method
+        g = {r: 100 * (ref["e2e"]["evals"][r]["collision_rate"] - ref[m]["evals"][r]["collision_rate"])
+             for r in res.rooms}
+        g["average"] = float(np.mean([g[r] for r in res.rooms]))
+        gains[f"authors-{m}"] = g
+        rows.append([f"{METHOD_NAMES[m]}, the authors' network"] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})"
+                                                                    for r in res.rooms]
+                    + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
     write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
                 TABLE1_CAPTION)
     return gains
@@ -103,6 +112,14 @@ def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
         c = t2[m]["mean"]
         rows.append(["Mean", METHOD_NAMES[m], f"{c['mean']:.2f}", f"{TABLE2[m]['mean'][0]:.2f}",
                      fmt(c["realizable"], ".2f"), fmt(c["certified"], ".1f")])
+    for m in [m for m in ("tol", "e2e", "ft") if res.reference]:  # one network each: no spread to show
+        ref = {r["property"]: r for r in res.reference[m]["verify"]}
+        t2[f"authors-{m}"] = {p: {"mean": 100 * ref[p]["estimate"], **_realizable_cell([ref[p]])} for p in PROPERTIES}
+        for p in PROPERTIES:
+            c = t2[f"authors-{m}"][p]
+            rows.append([p, f"{METHOD_NAMES[m]}, the authors' network", f"{c['mean']:.2f}",
+                         f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}", fmt(c["realizable"], ".2f"),
+                         fmt(c["certified"], ".1f")])
     n = t2[shown[0]][PROPERTIES[0]]["n"] if shown else 0
     write_table(res.out / "tables", "table2_violation_rate",
                 ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
