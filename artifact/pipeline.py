@@ -11,13 +11,16 @@ record carries the current key, and an interrupted run resumes from there.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import importlib
 import json
 import os
 import platform
+import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -198,12 +201,48 @@ def run_step(step: Step, out_dir: str) -> tuple[dict, float]:
     return outputs, time.perf_counter() - start
 
 
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker as soon as the pipeline process that started it is gone.
+
+    Without it, a killed (SIGKILL) pipeline leaves its workers running their steps to the
+    end, writing into a folder nobody owns any more. On Linux the kernel sends the worker
+    SIGKILL when its parent dies (PR_SET_PDEATHSIG): immediate, and it needs neither the
+    GIL nor a Python thread, so a worker deep in a torch or SAPIEN call dies at once and
+    cannot write another byte. The signal fires when the parent *thread* that forked the
+    worker exits; ProcessPoolExecutor starts workers from the thread that submits, which
+    shuts the pool down (joining the workers) before it returns, so that thread outlives
+    them. The getppid() check covers a parent that died before prctl ran, and a thread
+    that polls getppid() is the fallback where prctl is not available.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
+
+
+_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:  # a dead parent's children are re-parented: the id changes
+        time.sleep(0.1)
+    os._exit(1)
+
+
 class _LocalPool:
     """Steps on this machine's cores: one process per step (SAPIEN scenes do not pickle)."""
 
     def __init__(self, jobs: int):
         self.jobs = jobs
-        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) if jobs > 1 else None
+        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                                        initializer=_die_with_parent, initargs=(os.getpid(),)) if jobs > 1 else None
 
     def submit(self, step: Step, out_dir: str):
         if self.pool is None:

@@ -57,8 +57,13 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
 
 def run_from_args(args: argparse.Namespace) -> EvalResult:
     """Evaluate, write the result files, print the summary; input errors propagate."""
-    from .evaluation import evaluate, write_results
+    from .evaluation import EvaluationError, evaluate, write_results
+    from .run_lock import OutFolderError, check_out_folder
 
+    try:
+        check_out_folder(args.out)  # before the episodes run, not when their results are written
+    except OutFolderError as e:
+        raise EvaluationError(str(e)) from None
     config = config_from_args(args)
     total = len(args.checkpoints) * len(config.rooms) * len(config.seeds) * config.episodes
     bar = None

@@ -438,6 +438,13 @@ def evaluate(checkpoints: Sequence[str | Path], config: EvalConfig = EvalConfig(
         raise EvaluationError(f"episodes must be at least 1, got {config.episodes}")
     if not config.seeds:
         raise EvaluationError("no evaluation seeds given")
+    bad = [s for s in config.seeds if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0]
+    if bad:
+        raise EvaluationError(f"evaluation seeds must be integers >= 0, got {bad}")
+    if len(set(config.seeds)) != len(config.seeds):  # a repeated seed repeats its episodes exactly
+        raise EvaluationError(f"an evaluation seed is listed twice: {list(config.seeds)}")
+    if not config.rooms:
+        raise EvaluationError("no rooms given")
     if not checkpoints:
         raise EvaluationError("no checkpoints given")
     if len(set(map(str, checkpoints))) != len(checkpoints):
@@ -446,6 +453,8 @@ def evaluate(checkpoints: Sequence[str | Path], config: EvalConfig = EvalConfig(
         raise EvaluationError("a room is listed twice")
     if config.num_envs < 1:
         raise EvaluationError(f"num_envs must be at least 1, got {config.num_envs}")
+    if config.workers < 0:
+        raise EvaluationError(f"workers must be at least 0 (0 = automatic), got {config.workers}")
     rooms = [get_room(r) for r in config.rooms]  # RoomFileError names an unknown room
     sources = [check_policy(p, config.onnx_preset) for p in checkpoints]
 

@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -29,7 +30,8 @@ from safenav.preset import get_preset
 
 from .atomic import write_json
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from .curriculum import METHODS, PROFILES, Curriculum, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
+from .curriculum import METHODS, PROFILES, Curriculum, CurriculumError, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
+from .run_lock import OutFolderError, hold_folder
 from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
     ConfigError,
     TrainConfig,
@@ -65,9 +67,15 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
     """Run (or resume) a training run; returns the summary also written to done.json.
 
     `stop_after` ends the run early after the first checkpoint at or past that
-    step, as a kill would (used by the resume tests).
+    step, as a kill would (used by the resume tests). The run folder is locked
+    for the whole run: a second writer gets FolderBusy (an OutFolderError).
     """
     cfg.validate()
+    with hold_folder(cfg.out):
+        return _train(cfg, resume=resume, quiet=quiet, stop_after=stop_after)
+
+
+def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | None) -> dict[str, Any]:
     preset = get_preset(cfg.preset)
     n_hidden = len(preset.hidden_layers)
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
@@ -239,7 +247,11 @@ def main(argv: list[str] | None = None) -> int:
     add_arguments(p)
     args = p.parse_args(argv)
     os.environ.setdefault("WANDB_SILENT", "true")
-    summary = train(config_from_args(args), resume=args.resume, quiet=args.quiet)
+    try:
+        summary = train(config_from_args(args), resume=args.resume, quiet=args.quiet)
+    except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     print(json.dumps({k: summary[k] for k in ("method", "seed", "steps", "steps_per_s", "final")}, default=str))
     return 0
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import ast
 import inspect
+import math
 import textwrap
 from dataclasses import dataclass, fields, replace
 
@@ -66,7 +67,45 @@ class TrainConfig:
     out: str = "runs/train"
     """Output directory (not part of the hash)."""
 
+    def __post_init__(self) -> None:
+        self.validate()  # a config that exists is a config that can run
+
     def validate(self) -> None:
+        """Refuse any field out of its range with one error naming it (run whenever a config is built)."""
+        def num(ok, rng, integer=False):  # a numeric field's rule: a test and its range in words
+            return ("an integer" if integer else "a finite number", ok, rng)
+
+        # One row per field; a new field gets its row here.
+        rules = {
+            "seed": num(lambda v: v >= 0, ">= 0", integer=True),
+            "num_envs": num(lambda v: v >= 1, ">= 1", integer=True),
+            "frames_per_batch": num(lambda v: v > 0, "> 0", integer=True),
+            "lr": num(lambda v: v > 0, "> 0"),
+            "critic_lr": num(lambda v: v > 0, "> 0"),
+            "gamma": num(lambda v: 0 < v <= 1, "in (0, 1]"),
+            "gae_lambda": num(lambda v: 0 <= v <= 1, "in [0, 1]"),
+            "clip": num(lambda v: v > 0, "> 0"),
+            "epochs": num(lambda v: v >= 1, ">= 1", integer=True),
+            "minibatch": num(lambda v: v >= 1, ">= 1", integer=True),
+            "entropy_coef": num(lambda v: v >= 0, ">= 0"),
+            "value_coef": num(lambda v: v >= 0, ">= 0"),
+            "max_grad_norm": num(lambda v: v > 0, "> 0"),
+            "reward_scale": num(lambda v: v > 0, "> 0"),
+            "checkpoint_every": num(lambda v: v > 0, "> 0", integer=True),
+            "threads": num(lambda v: v >= 1, ">= 1", integer=True),
+        }
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in rules:
+                kind, ok, rng = rules[f.name]
+                typed = isinstance(v, int) if kind == "an integer" else \
+                    isinstance(v, int | float) and math.isfinite(v)
+                if isinstance(v, bool) or not typed or not ok(v):
+                    raise ConfigError(f"{f.name} must be {kind} {rng}, got {v!r}")
+            elif isinstance(f.default, bool) and not isinstance(v, bool):
+                raise ConfigError(f"{f.name} must be true or false, got {v!r}")
+            elif isinstance(f.default, str) and not (isinstance(v, str) and v):
+                raise ConfigError(f"{f.name} must be a non-empty string, got {v!r}")
         # Imported here, not at module level: --help stays free of the simulator's packages.
         from safenav.preset import get_preset
 
@@ -79,13 +118,9 @@ class TrainConfig:
                              "(or a curriculum .toml file)")
         if self.profile not in PROFILES:
             raise ConfigError(f"unknown profile {self.profile!r}; known profiles: {list(PROFILES)}")
-        for name in ("num_envs", "minibatch", "checkpoint_every"):
-            div = getattr(self, name)
-            base = self.frames_per_batch if name != "checkpoint_every" else None
-            if div <= 0:
-                raise ConfigError(f"{name} must be positive, got {div}")
-            if base is not None and base % div:
-                raise ConfigError(f"{name}={div} must divide frames_per_batch={base}")
+        for name in ("num_envs", "minibatch"):
+            if self.frames_per_batch % getattr(self, name):
+                raise ConfigError(f"{name}={getattr(self, name)} must divide frames_per_batch={self.frames_per_batch}")
         if self.checkpoint_every % self.frames_per_batch:
             raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
                              f"frames_per_batch={self.frames_per_batch}")

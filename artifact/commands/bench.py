@@ -37,7 +37,14 @@ def add_parser(sub, name: str) -> None:
 
 def _runner(mod):
     def run(args: argparse.Namespace) -> int:
-        result = mod.run(args)
+        from safenav_artifact.cli import BadInput
+
+        try:
+            result = mod.run(args)
+        except ValueError as e:  # the project's input errors are ValueErrors of its own modules
+            if not type(e).__module__.startswith("safenav"):
+                raise
+            raise BadInput(str(e)) from None
         if args.json:
             print(json.dumps(result, sort_keys=True))
         else:

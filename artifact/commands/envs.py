@@ -92,6 +92,7 @@ def _show(args: argparse.Namespace) -> int:
     from safenav.preset import get_preset
     from safenav.spawn import draw_spawn
     from safenav_recipes.atomic import atomic_path
+    from safenav_recipes.run_lock import OutFolderError, check_out_file
 
     room = _room(args.room)
     if not args.out.lower().endswith(".png"):
@@ -99,6 +100,10 @@ def _show(args: argparse.Namespace) -> int:
     try:
         preset = get_preset(args.preset)
     except ValueError as e:
+        raise BadInput(str(e)) from None
+    try:
+        check_out_file(args.out)
+    except OutFolderError as e:
         raise BadInput(str(e)) from None
     # The picture is the environment's own render(), so it shows what rgb_array frames show.
     spawn = draw_spawn(room, np.random.default_rng(args.seed))

@@ -9,6 +9,7 @@ configuration reruns only what depends on it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import json
 import sys
@@ -33,10 +34,8 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_artifact.pipeline import Pipeline, StepFailed, code_version, machine
     from safenav_artifact.profiles import get_profile
-    from safenav_artifact.steps import build_steps
-    from safenav_recipes.atomic import write_json
+    from safenav_recipes.run_lock import OutFolderError, check_out_folder, hold_folder
 
     try:
         profile = get_profile(args.profile)
@@ -44,14 +43,35 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(str(e)) from None
     if args.jobs < 1:
         raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
-    out = Path(args.out or Path("results") / profile.name)
+    try:
+        out = check_out_folder(Path(args.out or Path("results") / profile.name))
+        # One pipeline per folder; its training steps lock their own run folders below it.
+        with contextlib.nullcontext() if args.dry_run else hold_folder(out):
+            return _run(args, profile, out)
+    except OutFolderError as e:
+        raise BadInput(str(e)) from None
+
+
+def _run(args: argparse.Namespace, profile, out: Path) -> int:
+    from safenav_artifact.pipeline import Pipeline, StepFailed, code_version, machine
+    from safenav_artifact.steps import build_steps
+    from safenav_recipes.atomic import write_json
+    from safenav_recipes.run_lock import LOCK_NAME
+
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
-        held = json.loads(manifest_path.read_text()).get("profile", {})
+        try:
+            held = json.loads(manifest_path.read_text())
+            held = held.get("profile", {}) if isinstance(held, dict) else None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            held = None
+        if not isinstance(held, dict):
+            raise BadInput(f"{manifest_path} is damaged (not a manifest of this pipeline); "
+                           "pick another --out, or remove the folder to start over")
         if held.get("name") != profile.name:
             raise BadInput(f"{out} holds results of profile {held.get('name')!r}, not {profile.name!r}; "
                            "pick another --out")
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
         raise BadInput(f"{out} is not empty and holds no manifest.json of this pipeline; pick another --out")
 
     pipeline = Pipeline(build_steps(profile), out)

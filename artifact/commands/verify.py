@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -99,24 +97,22 @@ def _problems(args, V, n_out: int):
     return [V.compile_property(p, preset) for p in chosen]
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def run(args: argparse.Namespace) -> int:
     import torch
 
     import safenav_recipes.verification as V
+    from safenav_recipes.run_lock import OutFolderError, check_out_file, check_out_folder
 
-    torch.set_num_threads(max(1, args.threads))
+    if args.threads < 1:
+        raise BadInput(f"--threads must be at least 1, got {args.threads}")
+    try:  # refused before any work, not after it
+        if args.out:
+            check_out_file(args.out)
+        if args.write_vnnlib:
+            check_out_folder(args.write_vnnlib, "--write-vnnlib")
+    except OutFolderError as e:
+        raise BadInput(str(e)) from None
+    torch.set_num_threads(args.threads)
     realizable = getattr(args, "states", "box") == "realizable"
     mode_text = args.mode if args.mode is not None else ("" if realizable else "estimate,bracket")
     modes = [m.strip() for m in mode_text.split(",") if m.strip()]
@@ -180,7 +176,9 @@ def run(args: argparse.Namespace) -> int:
         result["states"] = states_info
     text = json.dumps(result, indent=2, sort_keys=True)
     if args.out:
-        _write_atomic(Path(args.out), text + "\n")
+        from safenav_recipes.atomic import write_text
+
+        write_text(args.out, text + "\n")  # the usual file mode, like every other output
     if args.json:
         print(json.dumps(result, sort_keys=True))
     else:
