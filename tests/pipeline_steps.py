@@ -26,3 +26,15 @@ def add_numbers(config, out: Path):
 def fail(config, out: Path):
     _count(out, "fail")
     raise RuntimeError("this step fails on purpose")
+
+
+def wait_for_release(config, out: Path):
+    """Say it started (its pid), wait until the test creates `release`, then write its output."""
+    import os
+    import time
+
+    (out / f"started-{config['name']}.pid").write_text(str(os.getpid()))
+    while not (out / "release").exists():
+        time.sleep(0.02)
+    (out / f"finished-{config['name']}.txt").write_text("written after the release\n")
+    return {"name": config["name"]}
