@@ -69,7 +69,7 @@ def _check_parents(path: Path, flag: str) -> None:
 def hold_folder(folder: str | Path, flag: str = "--out") -> Iterator[Path]:
     """Create `folder` if needed and hold its lock for the `with` body; raise FolderBusy if another holds it."""
     folder = check_out_folder(folder, flag)
-    created = not folder.exists()
+    created = [p for p in (folder, *folder.parents) if not p.exists()]  # innermost first
     lock = folder / LOCK_NAME
     fd = _acquire(lock, folder, flag)
     try:
@@ -78,9 +78,11 @@ def hold_folder(folder: str | Path, flag: str = "--out") -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             lock.unlink()  # still holding the lock: no other writer can be between its open and flock
         os.close(fd)
-        if created:  # refused input leaves no empty folder behind
-            with contextlib.suppress(OSError):
-                folder.rmdir()
+        try:  # input refused inside the lock leaves no empty folders behind
+            for p in created:
+                p.rmdir()
+        except OSError:
+            pass  # not empty: the run wrote something
 
 
 def _acquire(lock: Path, folder: Path, flag: str) -> int:

@@ -263,4 +263,4 @@ def test_a_refused_curriculum_leaves_no_folder(tmp_path):
     cfg = TrainConfig(method=str(tmp_path / "none.toml"), out=str(tmp_path / "a" / "run"))
     with pytest.raises(CurriculumError):
         train(cfg)
-    assert not (tmp_path / "a" / "run").exists()
+    assert not (tmp_path / "a").exists()

@@ -153,6 +153,16 @@ def test_a_stale_lock_is_taken_over(tmp_path):
     assert not (folder / LOCK_NAME).exists()
 
 
+def test_a_pipeline_lock_and_its_run_locks_nest(tmp_path):
+    """reproduce-all holds its folder while its training steps lock their run folders below it."""
+    pipeline, run = tmp_path / "p", tmp_path / "p" / "runs" / "tol-s0"
+    with hold_folder(pipeline), hold_folder(run):
+        assert (pipeline / LOCK_NAME).exists() and (run / LOCK_NAME).exists()
+        with pytest.raises(ValueError, match=f"pid {os.getpid()}"), hold_folder(run):
+            pass  # the same folder twice is refused, even within one process
+    assert not (pipeline / LOCK_NAME).exists() and not (run / LOCK_NAME).exists()
+
+
 # -- evaluation ----------------------------------------------------------------
 
 
