@@ -264,3 +264,26 @@ def test_a_refused_curriculum_leaves_no_folder(tmp_path):
     with pytest.raises(CurriculumError):
         train(cfg)
     assert not (tmp_path / "a").exists()
+
+
+def test_the_evaluation_api_refuses_repeated_negative_seeds_and_no_rooms(world):
+    from safenav_recipes.evaluation import EvalConfig, EvaluationError, evaluate
+
+    ckpt = [str(world / "actor.pt")]
+    for cfg, match in ((EvalConfig(seeds=(0, 1, 0)), "listed twice"), (EvalConfig(seeds=(-1,)), ">= 0"),
+                       (EvalConfig(seeds=(True,)), ">= 0"), (EvalConfig(rooms=()), "no rooms"),
+                       (EvalConfig(workers=-2), "workers")):
+        with pytest.raises(EvaluationError, match=match):
+            evaluate(ckpt, cfg)
+
+
+def test_verify_out_has_the_usual_file_mode(world, capsys):
+    """Like every other output: 0666 less the umask (a private temporary file used to leak its 0600)."""
+    from safenav_artifact.cli import main
+
+    out = world / "verify-mode" / "v.json"
+    assert main([*(a.format(d=world) for a in VERIFY), "--out", str(out), "--json"]) == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert json.loads(out.read_text())["properties"][0]["estimate"]["samples"] > 0
