@@ -132,7 +132,10 @@ def world(tmp_path_factory) -> Path:
 _FORKER = r"""
 import json, os, sys, traceback
 from safenav_artifact import cli
-cli.build_parser()  # imports every command's module before the first fork
+cli.build_parser()
+# What the commands import when they run (the parser itself stays light), once, before the forks.
+import safenav.gym_env, safenav_recipes.evaluation, safenav_recipes.export_onnx, safenav_recipes.train
+import safenav_recipes.verification
 for line in sys.stdin:
     job = json.loads(line)
     sys.stdout.flush(); sys.stderr.flush()
