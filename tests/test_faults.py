@@ -25,7 +25,11 @@ from safenav_recipes.run_lock import LOCK_NAME, hold_folder
 TESTS = Path(__file__).resolve().parent
 ENV = {**os.environ, "WANDB_MODE": "disabled", "PYTHONWARNINGS": "ignore",
        "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
-os.environ["WANDB_MODE"] = "disabled"
+
+
+@pytest.fixture(autouse=True)
+def _no_wandb(monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "disabled")  # the in-process runs too; only for this module's tests
 
 _KILL_AT = r"""
 import os, signal, sys
