@@ -60,14 +60,16 @@ def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     from safenav_recipes.train import TrainConfig, config_hash, train
 
     run_dir = out / "runs" / run_name(config["method"], config["seed"])
-    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"], out=str(run_dir))
+    # `out` relative to the results folder: the run's config and checkpoints hold no path of this machine.
+    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"],
+                      out=str(run_dir.relative_to(out)))
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)
     saved = run_dir / "config.json"
     if saved.exists() and json.loads(saved.read_text()).get("config_hash") != wanted:
         shutil.rmtree(run_dir)  # a run of an older configuration: this pipeline's own cache, stale
-    summary = train(cfg, resume=True, quiet=True)
+    summary = train(cfg, resume=True, quiet=True, root=out)
     return {"run_dir": str(run_dir.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
             "final": summary.get("final"), "wall_s": summary.get("wall_s")}
 
@@ -85,13 +87,14 @@ def _best_checkpoints(out: Path, run: str, k: int) -> list[Path]:
 
 
 def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
-    from safenav_recipes.evaluation import EvalConfig, evaluate, write_results
+    from safenav_recipes.evaluation import EvalConfig, evaluate, relabel, write_results
 
     ckpt = _best_checkpoints(out, config["run"], 1)[0] if config["model"] == "best" else \
         out / "runs" / config["run"] / "checkpoints" / f"{config['model']}.pt"
     cfg = EvalConfig(rooms=tuple(config["rooms"]), seeds=tuple(config["eval_seeds"]),
                      episodes=config["episodes"], workers=1)
-    result = evaluate([str(ckpt)], cfg)
+    # Checkpoints named relative to the results folder: the files hold no path of this machine.
+    result = relabel(evaluate([str(ckpt)], cfg), {str(ckpt): str(ckpt.relative_to(out))})
     written = write_results(result, out / "eval" / config["run"])
     method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary

@@ -589,6 +589,22 @@ def summarize(episodes: pa.Table, sources: Sequence[PolicySource], rooms: Sequen
     return rows
 
 
+def relabel(result: EvalResult, names: dict[str, str]) -> EvalResult:
+    """The same result with each checkpoint (path as given -> new name) renamed in every table.
+
+    A results folder names its checkpoints relative to itself, so its files hold no path of
+    the machine that made them and are the same bytes wherever the folder was.
+    """
+    def name(path: str) -> str:
+        return names.get(path, path)
+
+    col = result.episodes.schema.get_field_index("checkpoint")
+    renamed = pa.array([name(p) for p in result.episodes.column(col).to_pylist()], pa.string())
+    meta = {**result.meta, "checkpoints": [{**c, "path": name(c["path"])} for c in result.meta.get("checkpoints", [])]}
+    return EvalResult(result.episodes.set_column(col, "checkpoint", renamed),
+                      [{**r, "checkpoint": name(r["checkpoint"])} for r in result.summary], meta, result.timing)
+
+
 # -- output -------------------------------------------------------------------
 
 

@@ -129,8 +129,11 @@ def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
 
 
 def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
-          stop_after: int | None = None) -> dict[str, Any]:
+          stop_after: int | None = None, root: str | Path | None = None) -> dict[str, Any]:
     """Run (or resume) a training run; returns the summary also written to done.json.
+
+    `root`, when given, is the folder that `cfg.out` is relative to (the run records
+    `cfg.out` as given, so a results folder can name its runs relative to itself).
 
     `stop_after` ends the run early after the first checkpoint at or past that
     step, as a kill would (used by the resume tests).
@@ -141,7 +144,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=n_hidden)
     chash = config_hash(cfg, curriculum)
-    out = Path(cfg.out)
+    out = Path(cfg.out) if root is None else Path(root) / cfg.out
     ckpt_dir = out / "checkpoints"
     state = _resume_state(ckpt_dir / "last.pt", cfg, chash) if resume else None
     if state is not None and (out / "done.json").exists():
