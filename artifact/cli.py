@@ -21,6 +21,7 @@ COMMANDS = {
     "verify": "verify",
     "bench": "bench",
     "reproduce-all": "reproduce_all",
+    "compare": "compare",
 }
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2

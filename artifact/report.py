@@ -48,7 +48,8 @@ def _metrics(out: Path, run: str) -> dict[str, np.ndarray]:
 
 def _eval(out: Path, run: str) -> dict[str, dict[str, Any]]:
     doc = json.loads((out / "eval" / run / "summary.json").read_text())
-    return {row["room"]: row for row in doc["summary"]}
+    # null = no value (e.g. no successful episode to measure deviation on): NaN for the statistics
+    return {row["room"]: {k: math.nan if v is None else v for k, v in row.items()} for row in doc["summary"]}
 
 
 def _verify(out: Path, run: str) -> list[dict[str, Any]]:

@@ -1,9 +1,17 @@
 """`artifact reproduce-all`: every table and figure of the paper from pinned seeds.
 
 Trains 3 methods x 3 seeds, evaluates each in the six test rooms, verifies each,
-then writes tables/, figures/, REPORT.md and manifest.json under --out. Steps
-are cached: a rerun skips finished steps, an interrupted run resumes, a changed
-configuration reruns only what depends on it.
+then writes tables/, figures/, REPORT.md and manifest.json under --out (default
+runs/reproduce/<profile>, a work folder: the committed results/<profile> is the
+reference and is not written). Steps are cached in the output folder: a rerun
+skips finished steps, an interrupted run resumes, a changed configuration reruns
+only what depends on it.
+
+At the end the outputs are compared with the reference (default results/<profile>,
+when present) as `artifact compare` does: weights, episodes, verification results
+and tables, each byte-identical, equal within the tolerance, or different. The
+exit code is 1 when something differs beyond the tolerance. To refresh the
+committed results, pass --out results/<profile>.
 """
 
 from __future__ import annotations
@@ -20,13 +28,17 @@ from safenav_artifact.cli import EXIT_FAILED, BadInput
 
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="run the whole pipeline: train, evaluate, verify, report", description=__doc__)
-    p.add_argument("--profile", default="paper", help="paper (the paper's budgets; default) or quick (~4 minutes on 2 cores)")
+    p.add_argument("--profile", default="paper", help="paper (the paper's budgets; default) or quick (a pipeline check, minutes)")
     p.add_argument("--jobs", type=int, default=2, help="steps run at once (default: 2, this machine's cores)")
-    p.add_argument("--out", default=None, help="output folder (default: results/<profile>)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: runs/reproduce/<profile>; results/<profile> refreshes the reference)")
+    p.add_argument("--reference", default=None,
+                   help="results folder to compare the outputs with (default: results/<profile>, when present)")
+    p.add_argument("--no-compare", action="store_true", help="do not compare the outputs with a reference")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local processes, or Ray tasks for training/evaluation/verification (RAY_ADDRESS)")
     p.add_argument("--dry-run", action="store_true", help="list the steps that would run, run nothing")
-    p.add_argument("--json", action="store_true", help="print the final manifest as JSON")
+    p.add_argument("--json", action="store_true", help="print the final manifest and the comparison as JSON")
     p.set_defaults(func=run)
 
 
@@ -42,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(str(e)) from None
     if args.jobs < 1:
         raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
-    out = Path(args.out or Path("results") / profile.name)
+    out = Path(args.out or Path("runs") / "reproduce" / profile.name)
+    reference = _reference(args, profile.name, out)
     manifest_path = out / "manifest.json"
     if manifest_path.exists():
         held = json.loads(manifest_path.read_text()).get("profile", {})
@@ -60,6 +73,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"{len(pending)} of {len(pipeline.steps)} steps to run under {out} ({args.executor}, {args.jobs} jobs)",
           file=sys.stderr, flush=True)
+    if not pending:
+        print(f"every step is already done in {out}; remove it or pick another --out to compute them again",
+              file=sys.stderr, flush=True)
 
     started = time.time()
     manifest = {"profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
@@ -103,8 +119,55 @@ def run(args: argparse.Namespace) -> int:
     from safenav_artifact.report import write_report
 
     write_report(out, profile.as_dict())
+    comparison = None
+    if reference is not None:
+        from safenav_artifact.compare import CompareError, compare_folders, format_comparison
+
+        print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
+        try:
+            comparison = compare_folders(reference, out)
+        except CompareError as e:
+            raise BadInput(str(e)) from None
     if args.json:
-        print(json.dumps(manifest, sort_keys=True))
+        print(json.dumps({**manifest, "comparison": comparison and comparison.as_dict()}, sort_keys=True))
     else:
         print(f"done: {out}/REPORT.md")
-    return 0
+        if comparison is not None:
+            print(format_comparison(comparison))
+        elif not args.no_compare:
+            print(f"not compared: {_no_reference(args, profile.name, out)}")
+    return 0 if comparison is None or comparison.ok else EXIT_FAILED
+
+
+def _reference(args: argparse.Namespace, profile: str, out: Path) -> Path | None:
+    """The folder to compare with, checked before anything runs; None when there is none to compare."""
+    from safenav_artifact.compare import CompareError, check_results_folder
+
+    if args.no_compare:
+        return None
+    if args.reference is None:
+        ref = Path("results") / profile
+        if not (ref / "manifest.json").exists() or _same(ref, out):
+            return None
+    else:
+        ref = Path(args.reference)
+        if _same(ref, out):
+            raise BadInput(f"--reference {ref} is the output folder; compare with another folder or pass --no-compare")
+    try:
+        held = check_results_folder(ref, "reference")["profile"]["name"]
+    except CompareError as e:
+        raise BadInput(str(e)) from None
+    if held != profile:
+        raise BadInput(f"reference {ref} holds results of profile {held!r}, not {profile!r}; pick another --reference")
+    return ref
+
+
+def _no_reference(args: argparse.Namespace, profile: str, out: Path) -> str:
+    ref = Path("results") / profile
+    if _same(ref, out):
+        return f"the output folder {out} is the reference results/{profile}"
+    return f"no reference results folder {ref} here (--reference DIR names one)"
+
+
+def _same(a: Path, b: Path) -> bool:
+    return a.resolve() == b.resolve()

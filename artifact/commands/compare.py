@@ -1,0 +1,50 @@
+"""`artifact compare REFERENCE CANDIDATE`: do two results folders of one profile hold the same results?
+
+Every weight, episode table, verification result, table and figure of the
+reference is set beside the candidate's: byte-identical, equal (the content, once
+the paths and times that files record are left out; numbers within the stated
+tolerance), or different, with the file, row or key, column and both values.
+Figures are compared by bytes and reported, they do not fail the comparison.
+Not compared: steps/ and manifest.json (times, machine, code version).
+
+Exit codes: 0 everything matches, 1 a weight, episode, number or table differs
+beyond the tolerance (or is missing), 2 bad input (a folder that is missing or
+is not a results folder of `artifact reproduce-all`, or folders of two profiles).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from safenav_artifact.cli import EXIT_FAILED, BadInput
+
+
+def add_parser(sub, name: str) -> None:
+    p = sub.add_parser(name, help="compare two results folders: weights, episodes, numbers, tables, figures",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("reference", help="the results folder to compare with, e.g. results/quick")
+    p.add_argument("candidate", help="the results folder to check, e.g. runs/reproduce/quick")
+    p.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance for numbers (default: 1e-9)")
+    p.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance for numbers (default: 1e-12)")
+    p.add_argument("--all", action="store_true", help="list every file that is not byte-identical")
+    p.add_argument("--json", action="store_true", help="print the whole comparison as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from safenav_artifact.compare import CompareError, Tolerance, compare_folders, format_comparison
+
+    for name in ("rtol", "atol"):
+        value = getattr(args, name)
+        if not value >= 0:  # also refuses NaN
+            raise BadInput(f"--{name} must be a number >= 0, got {value}")
+    try:
+        cmp = compare_folders(args.reference, args.candidate, Tolerance(rtol=args.rtol, atol=args.atol))
+    except CompareError as e:
+        raise BadInput(str(e)) from None
+    if args.json:
+        print(json.dumps(cmp.as_dict(), sort_keys=True))
+    else:
+        print(format_comparison(cmp, listed=10**9 if args.all else 10))
+    return 0 if cmp.ok else EXIT_FAILED

@@ -1,0 +1,628 @@
+"""Compare two results folders of one profile, file by file: what `artifact compare` prints.
+
+A file whose bytes match is byte-identical. Otherwise it is compared by what it
+means, leaving out what records the machine and the moment (paths and times):
+
+- weights: runs/*/checkpoints/*.pt, read with `load_checkpoint`: every tensor,
+  array and number of the checkpoint (the run's recorded `out` left out);
+- training: runs/*/metrics.csv, config.json, done.json and checkpoints/best.json
+  (their timing columns and keys and `out` left out);
+- episodes: eval/*/episodes.parquet: schema and every row (the checkpoint path left out);
+- evaluation: eval/*/summary.csv and summary.json (checkpoint paths and the episode
+  file's hash left out: the episode rows are compared themselves);
+- verification: verify/*.json;
+- tables: tables/*.csv, *.md, *.tex: text cell by cell, every number in it as a number;
+- figures: figures/*: bytes only; a figure that differs is reported, it does not fail;
+- report: REPORT.md, as the tables, its step-time section left out; reported, it does not fail.
+
+Not compared: steps/ and manifest.json (times, machine, code version) and wandb's folders.
+Numbers are equal within a tolerance `|candidate - reference| <= atol + rtol * |reference|`;
+integers and text must match exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+IDENTICAL, EQUAL, DIFFERENT, MISSING, EXTRA = "byte-identical", "equal", "different", "missing", "extra"
+STATUSES = (IDENTICAL, EQUAL, DIFFERENT, MISSING, EXTRA)
+KINDS = ("weights", "training", "episodes", "evaluation", "verification", "tables", "figures", "report")
+INFORMATIONAL = frozenset({"figures", "report"})
+"""Kinds whose differences are reported but do not fail a comparison (renderer bytes, step times)."""
+
+LISTED = 20
+"""Differences listed per file (all are counted)."""
+
+# What records where and when a file was made, not what it holds.
+_TIMING = frozenset({"steps_per_s", "collect_s", "update_s", "wall_s"})
+_SKIP = {
+    "weights": frozenset({"out"}),
+    "training": frozenset({"out"}) | _TIMING,
+    "episodes": frozenset({"checkpoint"}),
+    "evaluation": frozenset({"checkpoint", "path", "episodes_sha256"}),
+    "verification": frozenset(),
+    "tables": frozenset(),
+    "report": frozenset(),
+}
+_EQUAL_NOTES = {
+    "weights": "every tensor and number equal, bytes differ",
+    "training": "equal once timings and the run's recorded folder are left out",
+    "episodes": "every row equal once the checkpoint path is left out",
+    "evaluation": "equal once checkpoint paths and the episode file's hash are left out",
+    "verification": "every number equal, bytes differ",
+    "tables": "every number equal, bytes differ",
+    "report": "equal once step times are left out",
+}
+_LABELS = ("room", "seed", "episode", "property", "model", "file", "step")
+"""Fields that name a row or list element in a difference's location."""
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)\b")
+
+
+class CompareError(ValueError):
+    """A folder that cannot be compared (missing, not a results folder, another profile)."""
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """Numbers a, b (reference a) are equal when |b - a| <= atol + rtol * |a|; NaN equals NaN."""
+
+    rtol: float = 1e-9
+    atol: float = 1e-12
+
+    def deviation(self, a: float, b: float) -> float | None:
+        """|b - a| when the two are equal within the tolerance (0 when exactly equal), else None."""
+        if a == b or (math.isnan(a) and math.isnan(b)):
+            return 0.0
+        dev = abs(b - a)
+        return dev if dev <= self.atol + self.rtol * abs(a) else None
+
+    def describe(self) -> str:
+        return f"|candidate - reference| <= {self.atol:g} + {self.rtol:g} * |reference|"
+
+
+@dataclass
+class Difference:
+    """One value that differs: where (row, key path or tensor), which column or key, and the two values."""
+
+    where: str
+    column: str | None
+    reference: Any
+    candidate: Any
+
+    def __str__(self) -> str:
+        col = f" {self.column}" if self.column else ""
+        return f"{self.where}{col}: {_show(self.reference)} (reference) vs {_show(self.candidate)} (candidate)"
+
+
+@dataclass
+class Item:
+    """The comparison of one file."""
+
+    kind: str
+    file: str
+    """Path relative to the results folders."""
+    status: str
+    """byte-identical, equal (content, within `tolerance`), different, missing (in the candidate) or extra."""
+    fatal: bool
+    """Whether this item fails the comparison (different or missing, not informational)."""
+    tolerance: str = ""
+    """For equal: "exact" (content equal once paths and times are left out) or the tolerance that was needed."""
+    note: str = ""
+    differences: list[Difference] = field(default_factory=list)
+    n_differences: int = 0
+
+
+@dataclass
+class Comparison:
+    """Every file of a reference folder set beside a candidate folder."""
+
+    reference: str
+    candidate: str
+    profile: str
+    tolerance: Tolerance
+    items: list[Item]
+
+    @property
+    def ok(self) -> bool:
+        """True when nothing but figures and the report text differs (within the tolerance)."""
+        return not any(i.fatal for i in self.items)
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        out = {k: dict.fromkeys(STATUSES, 0) for k in KINDS}
+        for i in self.items:
+            out[i.kind][i.status] += 1
+        return {k: v for k, v in out.items() if any(v.values())}
+
+    def verdict(self) -> str:
+        """One line: reproduced or not, with the counts behind it."""
+        compared = [i for i in self.items if i.status != EXTRA]
+        core = [i for i in compared if i.kind not in INFORMATIONAL]
+        info = [i for i in compared if i.kind in INFORMATIONAL]
+        info_bad = [i for i in info if i.status not in (IDENTICAL, EQUAL)]
+        info_s = (f"; figures and report: {len(info_bad)} of {len(info)} differ (reported, not counted)"
+                  if info_bad else f"; figures and report: {len(info)} of {len(info)} match" if info else "")
+        if self.ok:
+            ident = sum(i.status == IDENTICAL for i in core)
+            equal = [i for i in core if i.status == EQUAL]
+            inexact = sum(i.tolerance not in ("", "exact") for i in equal)
+            how = f"{ident} byte-identical"
+            if equal:
+                how += f", {len(equal) - inexact} equal once paths and times are left out"
+            if inexact:
+                how += f", {inexact} equal within the tolerance"
+            return (f"verdict: REPRODUCED: all {len(core)} weight, training, episode, evaluation, verification "
+                    f"and table files match the reference ({how}){info_s}")
+        bad = [i for i in core if i.fatal]
+        kinds = ", ".join(f"{k} {sum(i.kind == k for i in bad)}" for k in KINDS if any(i.kind == k for i in bad))
+        first = bad[0]
+        where = f" {first.differences[0]}" if first.differences else f" ({first.status})"
+        return (f"verdict: NOT REPRODUCED: {len(bad)} of {len(core)} files differ from the reference beyond the "
+                f"tolerance ({kinds}); first: {first.file}{where}{info_s}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"reference": self.reference, "candidate": self.candidate, "profile": self.profile,
+                "tolerance": {**asdict(self.tolerance), "rule": self.tolerance.describe()},
+                "reproduced": self.ok, "verdict": self.verdict(), "counts": self.counts(),
+                "items": [_json_safe(asdict(i)) for i in self.items]}
+
+
+# -- folders ----------------------------------------------------------------------
+
+
+def check_results_folder(path: str | Path, role: str) -> dict[str, Any]:
+    """The manifest of a results folder of `artifact reproduce-all`; CompareError names what is wrong."""
+    p = Path(path)
+    if not p.exists():
+        raise CompareError(f"{role} {p}: no such folder")
+    if not p.is_dir():
+        raise CompareError(f"{role} {p}: not a folder")
+    manifest = p / "manifest.json"
+    try:
+        doc = json.loads(manifest.read_text())
+        name = doc["profile"]["name"]
+    except FileNotFoundError:
+        raise CompareError(f"{role} {p}: not a results folder of artifact reproduce-all (no manifest.json)") from None
+    except (json.JSONDecodeError, KeyError, TypeError):
+        raise CompareError(f"{role} {manifest}: not a manifest of artifact reproduce-all (no profile name)") from None
+    if not isinstance(name, str):
+        raise CompareError(f"{role} {manifest}: profile name is not text")
+    return doc
+
+
+def _kind(rel: Path) -> str | None:
+    parts = rel.parts
+    if any(x.startswith(".") for x in parts) or any(x in ("wandb", "wandb-runs") for x in parts):
+        return None  # temporary files of an interrupted write; wandb's own logs
+    top, name = parts[0], rel.name
+    if top == "runs" and len(parts) >= 3:
+        if name.endswith(".pt"):
+            return "weights"
+        if name in ("metrics.csv", "config.json", "done.json", "best.json"):
+            return "training"
+    if top == "eval" and len(parts) == 3:
+        return "episodes" if name.endswith(".parquet") else "evaluation" if name.startswith("summary.") else None
+    if top == "verify" and name.endswith(".json"):
+        return "verification"
+    if top == "tables" and rel.suffix in (".csv", ".md", ".tex"):
+        return "tables"
+    if top == "figures":
+        return "figures"
+    if rel == Path("REPORT.md"):
+        return "report"
+    return None
+
+
+def _inventory(root: Path) -> dict[str, str]:
+    """relative path -> kind, for every compared file under root."""
+    out = {}
+    for p in root.rglob("*"):
+        if p.is_file():
+            rel = p.relative_to(root)
+            kind = _kind(rel)
+            if kind is not None:
+                out[rel.as_posix()] = kind
+    return out
+
+
+def compare_folders(reference: str | Path, candidate: str | Path, tolerance: Tolerance = Tolerance(),
+                    progress: bool | None = None) -> Comparison:
+    """Compare every file of two results folders of one profile.
+
+    `progress`: a bar on stderr (None: only when stderr is a terminal).
+    """
+    ref, cand = Path(reference), Path(candidate)
+    ref_doc = check_results_folder(ref, "reference")
+    cand_doc = check_results_folder(cand, "candidate")
+    name, other = ref_doc["profile"]["name"], cand_doc["profile"]["name"]
+    if name != other:
+        raise CompareError(f"reference {ref} holds profile {name!r} but candidate {cand} holds {other!r}; "
+                           "compare folders of one profile")
+    want, have = _inventory(ref), _inventory(cand)
+    order = {k: i for i, k in enumerate(KINDS)}
+    files = sorted(set(want) | set(have), key=lambda f: (order[want.get(f) or have[f]], f))
+    from tqdm import tqdm
+
+    items = []
+    for rel in tqdm(files, desc="compare", unit="file", disable=(None if progress is None else not progress),
+                    leave=False):
+        kind = want.get(rel) or have[rel]
+        if rel not in have:
+            items.append(Item(kind, rel, MISSING, kind not in INFORMATIONAL, note="not in the candidate"))
+        elif rel not in want:
+            items.append(Item(kind, rel, EXTRA, False, note="not in the reference"))
+        else:
+            items.append(compare_file(kind, ref / rel, cand / rel, tolerance, rel))
+    return Comparison(str(ref), str(cand), name, tolerance, items)
+
+
+def compare_file(kind: str, ref: Path, cand: Path, tol: Tolerance, rel: str | None = None) -> Item:
+    """Compare one file of a kind (see the module's docstring)."""
+    rel = rel or cand.name
+    if ref.read_bytes() == cand.read_bytes():
+        return Item(kind, rel, IDENTICAL, False)
+    if kind == "figures":
+        return Item(kind, rel, DIFFERENT, False, note="bytes differ (figures are compared by bytes only)")
+    c = _Collector(tol)
+    try:
+        _COMPARERS[kind](c, ref, cand, _SKIP[kind])
+    except _Unreadable as e:
+        c.add("(file)", None, "readable", str(e))
+    if c.n:
+        return Item(kind, rel, DIFFERENT, kind not in INFORMATIONAL, differences=c.diffs, n_differences=c.n,
+                    note=f"{c.n} value(s) differ")
+    if c.max_dev > 0:
+        return Item(kind, rel, EQUAL, False, tolerance=tol.describe(),
+                    note=f"largest difference {c.max_dev:.3g}" + (f"; {c.note}" if c.note else ""))
+    return Item(kind, rel, EQUAL, False, tolerance="exact", note=c.note or _EQUAL_NOTES[kind])
+
+
+# -- values -----------------------------------------------------------------------
+
+
+class _Unreadable(Exception):
+    pass
+
+
+class _Collector:
+    """Differences found in one file, the first LISTED kept."""
+
+    def __init__(self, tol: Tolerance):
+        self.tol = tol
+        self.diffs: list[Difference] = []
+        self.n = 0
+        self.max_dev = 0.0
+        self.note = ""
+
+    def add(self, where: str, column: str | None, ref: Any, cand: Any, count: int = 1) -> None:
+        self.n += count
+        if len(self.diffs) < LISTED:
+            self.diffs.append(Difference(where, column, _plain(ref), _plain(cand)))
+
+    def number(self, where: str, column: str | None, a: Any, b: Any) -> None:
+        if type(a) is bool or type(b) is bool or isinstance(a, int) and isinstance(b, int):
+            if a != b:
+                self.add(where, column, a, b)
+            return
+        dev = self.tol.deviation(float(a), float(b))
+        if dev is None:
+            self.add(where, column, a, b)
+        else:
+            self.max_dev = max(self.max_dev, dev)
+
+
+def _plain(v: Any) -> Any:
+    if hasattr(v, "item") and getattr(v, "ndim", 1) == 0:
+        v = v.item()
+    if isinstance(v, str | int | float | bool) or v is None:
+        return v
+    return repr(v)
+
+
+def _show(v: Any) -> str:
+    return repr(v) if isinstance(v, str) else str(v)
+
+
+def _json_safe(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    return v
+
+
+def _label(v: Any) -> str:
+    if isinstance(v, dict):
+        named = [f"{k}={v[k]}" for k in _LABELS if k in v and isinstance(v[k], str | int)]
+        if named:
+            return " (" + ", ".join(named) + ")"
+    return ""
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) or (hasattr(v, "dtype") and getattr(v, "ndim", 1) == 0)
+
+
+def _walk(c: _Collector, a: Any, b: Any, path: list[str], skip: frozenset[str]) -> None:
+    """Compare two nested values (dicts, lists, tensors, arrays, numbers, text)."""
+    where, column = (".".join(path[:-1]) or "(top)", path[-1]) if path else ("(top)", None)
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b), key=str):
+            if k in skip:
+                continue
+            if k not in a or k not in b:
+                c.add(".".join(path) or "(top)", str(k), a.get(k, "(absent)"), b.get(k, "(absent)"))
+            else:
+                _walk(c, a[k], b[k], [*path, str(k)], skip)
+        return
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        if len(a) != len(b):
+            c.add(where, f"{column} (length)" if column else "length", len(a), len(b))
+        stem = path[-1] if path else ""
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            _walk(c, x, y, [*path[:-1], f"{stem}[{i}]{_label(x)}"], skip)
+        return
+    if _is_tensor(a) or _is_tensor(b) or _is_array(a) or _is_array(b):
+        _array(c, a, b, ".".join(path) or "(top)")
+        return
+    if _is_number(a) and _is_number(b):
+        c.number(where, column, a, b)
+        return
+    if a != b and not (a is None and b is None):
+        c.add(where, column, a, b)
+
+
+def _is_tensor(v: Any) -> bool:
+    return type(v).__module__.startswith("torch") and hasattr(v, "detach")
+
+
+def _is_array(v: Any) -> bool:
+    return type(v).__module__ == "numpy" and hasattr(v, "shape") and getattr(v, "ndim", 0) > 0
+
+
+def _array(c: _Collector, a: Any, b: Any, where: str) -> None:
+    """Tensors and arrays: same shape and type, then every element (within the tolerance for floats)."""
+    import numpy as np
+
+    def as_np(v):
+        return v.detach().cpu().numpy() if _is_tensor(v) else np.asarray(v)
+
+    try:
+        x, y = as_np(a), as_np(b)
+    except (TypeError, ValueError, RuntimeError):
+        if repr(a) != repr(b):
+            c.add(where, None, repr(a), repr(b))
+        return
+    if x.shape != y.shape or x.dtype != y.dtype:
+        c.add(where, "shape/dtype", f"{x.dtype}{list(x.shape)}", f"{y.dtype}{list(y.shape)}")
+        return
+    if x.dtype.kind in "fc":
+        same = (x == y) | (np.isnan(x) & np.isnan(y))
+        if same.all():
+            return
+        close = same | (np.abs(y - x) <= c.tol.atol + c.tol.rtol * np.abs(x))
+        if close.all():
+            c.max_dev = max(c.max_dev, float(np.nanmax(np.abs(y - x)[~same])))
+            return
+        bad = ~close
+    else:
+        bad = x != y
+        if not bad.any():
+            return
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    c.add(f"{where}[{', '.join(map(str, idx))}]", f"({int(bad.sum())} of {x.size} elements differ)",
+          x[idx].item(), y[idx].item(), count=int(bad.sum()))
+
+
+# -- files ------------------------------------------------------------------------
+
+
+def _weights(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    from safenav_recipes.checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        a = load_checkpoint(ref)
+    except CheckpointError as e:
+        raise _Unreadable(f"reference unreadable: {e}") from None
+    try:
+        b = load_checkpoint(cand)
+    except CheckpointError as e:
+        raise _Unreadable(str(e)) from None
+    _walk(c, a, b, [], skip)
+
+
+def _json(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    docs = []
+    for p in (ref, cand):
+        try:
+            docs.append(json.loads(p.read_text()))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise _Unreadable(f"{p.name}: not JSON ({e})") from None
+    _walk(c, docs[0], docs[1], [], skip)
+
+
+def _parquet(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tables = []
+    for p in (ref, cand):
+        try:
+            tables.append(pq.read_table(p))
+        except (pa.ArrowInvalid, OSError) as e:
+            raise _Unreadable(f"{p.name}: not a Parquet file ({e})") from None
+    a, b = tables
+    sa = {f.name: str(f.type) for f in a.schema if f.name not in skip}
+    sb = {f.name: str(f.type) for f in b.schema if f.name not in skip}
+    if sa != sb:
+        for col in sorted(set(sa) | set(sb)):
+            if sa.get(col) != sb.get(col):
+                c.add("schema", col, sa.get(col, "(absent)"), sb.get(col, "(absent)"))
+        return
+    if a.num_rows != b.num_rows:
+        c.add("table", "rows", a.num_rows, b.num_rows)
+        return
+    keys = [k for k in _LABELS if k in sa]
+
+    def label(i: int) -> str:
+        named = ", ".join(f"{k}={a.column(k)[i].as_py()}" for k in keys)
+        return f"row {i}" + (f" ({named})" if named else "")
+
+    for col in [f.name for f in a.schema if f.name not in skip]:
+        x, y = a.column(col).to_numpy(zero_copy_only=False), b.column(col).to_numpy(zero_copy_only=False)
+        if x.dtype.kind == "f":
+            same = (x == y) | (np.isnan(x) & np.isnan(y))
+            close = same | (np.abs(y - x) <= c.tol.atol + c.tol.rtol * np.abs(x))
+            if (~same & close).any():
+                c.max_dev = max(c.max_dev, float(np.max(np.abs(y - x)[~same & close])))
+            bad = np.flatnonzero(~close)
+        else:
+            bad = np.flatnonzero(x != y)
+        for i in bad[:LISTED]:
+            c.add(label(int(i)), col, x[i], y[i])
+        c.n += max(0, len(bad) - LISTED)
+
+
+def _delimited(ref: Path, text: str) -> list[list[str]]:
+    """Rows of cells: CSV by its rules, Markdown tables by '|', LaTeX by '&'; other lines are one cell."""
+    if ref.suffix == ".csv":
+        return [r for r in csv.reader(io.StringIO(text))]
+    rows = []
+    for line in text.split("\n"):
+        if ref.suffix == ".md" and line.startswith("|"):
+            rows.append([x.strip() for x in line.strip().strip("|").split("|")])
+        elif ref.suffix == ".tex" and " & " in line:
+            rows.append([x.strip() for x in line.removesuffix(r"\\").split(" & ")])
+        else:
+            rows.append([line])
+    return rows
+
+
+def _without_step_times(text: str) -> str:
+    """REPORT.md minus its wall-time section (times differ between any two runs)."""
+    return re.sub(r"(?ms)^## Wall time per step.*?(?=^## |\Z)", "", text)
+
+
+def _text_table(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    texts = [p.read_text(errors="replace") for p in (ref, cand)]
+    if ref.name == "REPORT.md":
+        texts = [_without_step_times(t) for t in texts]
+    ra, rb = _delimited(ref, texts[0]), _delimited(ref, texts[1])
+    if len(ra) != len(rb):
+        c.add("file", "lines" if ref.suffix != ".csv" else "rows", len(ra), len(rb))
+    header = next((r for r in ra if len(r) > 1), None)
+    for i, (x, y) in enumerate(zip(ra, rb, strict=False)):
+        unit = "row" if ref.suffix == ".csv" else "line"
+        where = f"{unit} {i + 1}" + (f" ({x[0]})" if len(x) > 1 and x[0] else "")
+        if len(x) != len(y):
+            c.add(where, "cells", " | ".join(x), " | ".join(y))
+            continue
+        for j, (u, v) in enumerate(zip(x, y, strict=True)):
+            if u == v:
+                continue
+            column = header[j] if header and len(header) == len(x) and len(x) > 1 else None
+            _text_cell(c, where, column, u, v)
+
+
+def _text_cell(c: _Collector, where: str, column: str | None, a: str, b: str) -> None:
+    """Text equal outside its numbers, the numbers equal within the tolerance; else the cell differs."""
+    na, nb = _NUMBER.findall(a), _NUMBER.findall(b)
+    if _NUMBER.split(a) != _NUMBER.split(b) or len(na) != len(nb):
+        c.add(where, column, a, b)
+        return
+    devs = [c.tol.deviation(float(u), float(v)) for u, v in zip(na, nb, strict=True)]
+    if any(d is None for d in devs):
+        c.add(where, column, a, b)
+    else:
+        c.max_dev = max(c.max_dev, *devs)
+
+
+def _training(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    if ref.suffix == ".csv":
+        _csv_numbers(c, ref, cand, skip)
+    else:
+        _json(c, ref, cand, skip)
+
+
+def _csv_numbers(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    """CSV with a header: cells compared as numbers where both parse, else as text."""
+    rows = []
+    for p in (ref, cand):
+        with open(p, newline="") as f:
+            rows.append(list(csv.DictReader(f)))
+    a, b = rows
+    cols_a = list(a[0]) if a else []
+    cols_b = list(b[0]) if b else []
+    if [k for k in cols_a if k not in skip] != [k for k in cols_b if k not in skip]:
+        c.add("header", None, ",".join(cols_a), ",".join(cols_b))
+        return
+    if len(a) != len(b):
+        c.add("table", "rows", len(a), len(b))
+    first = cols_a[0] if cols_a else ""
+    for i, (x, y) in enumerate(zip(a, b, strict=False)):
+        where = f"row {i + 1} ({first}={x.get(first)})"
+        for k in cols_a:
+            if k in skip or x[k] == y[k]:
+                continue
+            try:
+                c.number(where, k, float(x[k]), float(y[k]))
+            except (TypeError, ValueError):
+                c.add(where, k, x[k], y[k])
+
+
+def _evaluation(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
+    if ref.suffix == ".csv":
+        _csv_numbers(c, ref, cand, skip)
+    else:
+        _json(c, ref, cand, skip)
+
+
+_COMPARERS: dict[str, Callable[[_Collector, Path, Path, frozenset[str]], None]] = {
+    "weights": _weights, "training": _training, "episodes": _parquet, "evaluation": _evaluation,
+    "verification": _json, "tables": _text_table, "report": _text_table,
+}
+
+
+# -- text -------------------------------------------------------------------------
+
+
+def format_comparison(cmp: Comparison, listed: int = 10) -> str:
+    """The per-kind summary, the files that are not byte-identical (up to `listed` a kind) and the verdict."""
+    counts = cmp.counts()
+    lines = [f"reference {cmp.reference}, candidate {cmp.candidate} (profile {cmp.profile}); "
+             f"numbers equal when {cmp.tolerance.describe()}", "",
+             f"{'kind':<13}{'files':>6}" + "".join(f"{s:>16}" for s in STATUSES)]
+    for kind, n in counts.items():
+        tag = "  (reported, not counted)" if kind in INFORMATIONAL else ""
+        lines.append(f"{kind:<13}{sum(n.values()):>6}" + "".join(f"{n[s]:>16}" for s in STATUSES) + tag)
+    shown = [i for i in cmp.items if i.status != IDENTICAL]
+    if shown:
+        lines.append("")
+    for kind in KINDS:
+        of_kind = [i for i in shown if i.kind == kind]
+        of_kind.sort(key=lambda i: (not i.fatal, i.status == EQUAL))  # failures first
+        for i in of_kind[:listed]:
+            lines.extend(_item_lines(i))
+        if len(of_kind) > listed:
+            lines.append(f"  ... and {len(of_kind) - listed} more {kind} file(s) not byte-identical (--all lists them)")
+    lines += ["", cmp.verdict()]
+    return "\n".join(lines)
+
+
+def _item_lines(i: Item, per_item: int = 5) -> Iterable[str]:
+    how = f" ({i.tolerance})" if i.status == EQUAL and i.tolerance else ""
+    yield f"  {i.status:<10} {i.file}{how}" + (f": {i.note}" if i.note else "")
+    for d in i.differences[:per_item]:
+        yield f"      {d}"
+    if i.n_differences > min(per_item, len(i.differences)):
+        yield f"      ... {i.n_differences - min(per_item, len(i.differences))} more"
