@@ -246,6 +246,8 @@ def compare_folders(reference: str | Path, candidate: str | Path, tolerance: Tol
         raise CompareError(f"reference {ref} holds profile {name!r} but candidate {cand} holds {other!r}; "
                            "compare folders of one profile")
     want, have = _inventory(ref), _inventory(cand)
+    if not any(k not in INFORMATIONAL for k in want.values()):
+        raise CompareError(f"reference {ref}: holds no weights, episodes, verification results or tables")
     order = {k: i for i, k in enumerate(KINDS)}
     files = sorted(set(want) | set(have), key=lambda f: (order[want.get(f) or have[f]], f))
     from tqdm import tqdm

@@ -1,0 +1,320 @@
+"""`artifact compare` and the comparison at the end of `artifact reproduce-all`, on real results folders.
+
+The folders are the committed results/quick (or copies of it with one thing changed)
+and two real runs of a tiny pipeline (one training of two PPO updates, four
+episodes, one verified model) in subprocesses.
+"""
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from safenav_artifact.cli import main
+from safenav_artifact.compare import Tolerance, compare_file, compare_folders
+from safenav_recipes.checkpoint import load_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "results" / "quick"
+ENV = {**os.environ, "WANDB_MODE": "disabled", "PYTHONUNBUFFERED": "1"}
+
+# The real CLI with one more, tiny profile (profiles are code; a test adds its own).
+TINY_DRIVER = '''
+import sys
+from safenav_artifact import profiles
+from safenav_recipes import curriculum
+curriculum.PROFILES["tiny"] = 0.002  # 12,000 training steps: two PPO updates
+profiles.PROFILES["tiny"] = profiles.Profile(
+    name="tiny", train_profile="tiny", methods=("e2e",), train_seeds=(0,), eval_rooms=("finalEnv", "envTest1"),
+    eval_seeds=(0,), eval_episodes=2, eval_model="best", verify_models=1, verify_half_width=0.05,
+    verify_confidence=0.9, bracket_boxes=8)
+from safenav_artifact.cli import main
+sys.exit(main(sys.argv[1:]))
+'''
+
+
+def _artifact(*args, cwd=None):
+    """The `artifact` command line in a subprocess (this checkout's code, as the console script runs it)."""
+    code = "import sys; from safenav_artifact.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], cwd=cwd, env=ENV,
+                          capture_output=True, text=True, timeout=600)
+
+
+def _snapshot(folder: Path) -> dict[str, str]:
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def quick_copy(tmp_path_factory):
+    """A pristine copy of results/quick (tests copy it again before changing anything)."""
+    out = tmp_path_factory.mktemp("copies") / "quick"
+    shutil.copytree(QUICK, out)
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+# -- artifact compare -------------------------------------------------------------
+
+
+def test_a_folder_compared_with_itself_is_byte_identical():
+    r = _artifact("compare", QUICK, QUICK)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[-1].startswith("verdict: REPRODUCED"), lines[-1]
+    assert re.search(r"all (\d+) .* \(\1 byte-identical\)", lines[-1]), lines[-1]
+    for kind in ("weights", "training", "episodes", "evaluation", "verification", "tables", "figures"):
+        row = next(x for x in lines if x.startswith(kind + " "))
+        files, identical, *rest = map(int, row.split()[1:7])
+        assert files > 0 and files == identical and not any(rest), row
+
+
+def test_a_changed_episode_row_is_different_and_named(quick_copy, tmp_path, capsys):
+    cand = _copy(quick_copy, tmp_path / "cand")
+    episodes = cand / "eval" / "ft-s1" / "episodes.parquet"
+    table = pq.read_table(episodes)
+    steps = table["steps"].to_numpy().copy()
+    row = 57
+    steps[row] += 1
+    pq.write_table(table.set_column(table.schema.get_field_index("steps"), "steps", pa.array(steps)), episodes)
+    room, seed, ep = (table[c][row].as_py() for c in ("room", "seed", "episode"))
+
+    r = _artifact("compare", quick_copy, cand)
+    assert r.returncode == 1, r.stdout + r.stderr
+    want = (f"row {row} (room={room}, seed={seed}, episode={ep}) steps: {steps[row] - 1} (reference) "
+            f"vs {steps[row]} (candidate)")
+    assert "different  eval/ft-s1/episodes.parquet" in r.stdout
+    assert want in r.stdout
+    verdict = r.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("verdict: NOT REPRODUCED: 1 of ") and "eval/ft-s1/episodes.parquet" in verdict
+
+    assert main(["compare", str(quick_copy), str(cand), "--json"]) == 1
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["reproduced"] is False and doc["counts"]["episodes"]["different"] == 1
+    item = next(i for i in doc["items"] if i["status"] == "different")
+    assert item["file"] == "eval/ft-s1/episodes.parquet" and item["fatal"] and item["n_differences"] == 1
+    assert item["differences"] == [{"where": f"row {row} (room={room}, seed={seed}, episode={ep})",
+                                     "column": "steps", "reference": int(steps[row] - 1),
+                                     "candidate": int(steps[row])}]
+
+
+def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_fatal(quick_copy, tmp_path):
+    cand = _copy(quick_copy, tmp_path / "cand")
+    ckpt = cand / "runs" / "tol-s2" / "checkpoints" / "last.pt"
+    payload = load_checkpoint(ckpt)
+    payload["config"]["out"] = "/elsewhere/runs/tol-s2"  # another machine's folder, same run
+    torch.save(payload, ckpt)  # saved through a path: the zip's records are named after the file
+    assert ckpt.read_bytes() != (quick_copy / ckpt.relative_to(cand)).read_bytes()
+    figure = cand / "figures" / "training.png"
+    figure.write_bytes(figure.read_bytes() + b"\0")
+
+    r = _artifact("compare", quick_copy, cand, "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    doc = json.loads(r.stdout)
+    items = {i["file"]: i for i in doc["items"]}
+    assert items["runs/tol-s2/checkpoints/last.pt"]["status"] == "equal"
+    assert items["runs/tol-s2/checkpoints/last.pt"]["tolerance"] == "exact"
+    assert items["figures/training.png"]["status"] == "different"
+    assert not items["figures/training.png"]["fatal"]
+    assert doc["reproduced"] is True and doc["verdict"].startswith("verdict: REPRODUCED")
+    assert "figures and report: 1 of 5 differ" in doc["verdict"]
+    assert {i["status"] for f, i in items.items()
+            if f not in ("runs/tol-s2/checkpoints/last.pt", "figures/training.png")} == {"byte-identical"}
+
+
+def test_a_changed_weight_is_different_at_its_element(quick_copy, tmp_path):
+    cand = _copy(quick_copy, tmp_path / "cand")
+    ckpt = cand / "runs" / "e2e-s0" / "checkpoints" / "best-1.pt"
+    payload = load_checkpoint(ckpt)
+    name = next(iter(payload["actor"]))
+    before = float(payload["actor"][name].flatten()[3])
+    payload["actor"][name].view(-1)[3] += 1e-3
+    torch.save(payload, ckpt)
+    item = compare_file("weights", quick_copy / ckpt.relative_to(cand), ckpt, Tolerance())
+    assert item.status == "different" and item.fatal and item.n_differences == 1
+    d = item.differences[0]
+    assert d.where.startswith(f"actor.{name}[") and d.reference == pytest.approx(before)
+    assert d.candidate == pytest.approx(before + 1e-3, abs=1e-6)
+
+
+def test_numbers_within_the_tolerance_are_equal_and_named_with_it(quick_copy, tmp_path):
+    ref = quick_copy / "verify" / "e2e-s1.json"
+    doc = json.loads(ref.read_text())
+    doc["rows"][2]["estimate"] *= 1 + 1e-12
+    cand = tmp_path / "e2e-s1.json"
+    cand.write_text(json.dumps(doc))
+    item = compare_file("verification", ref, cand, Tolerance())
+    assert item.status == "equal" and item.tolerance == Tolerance().describe()
+    doc["rows"][2]["estimate"] *= 1.01
+    cand.write_text(json.dumps(doc))
+    item = compare_file("verification", ref, cand, Tolerance())
+    assert item.status == "different"
+    model, prop = doc["rows"][2]["model"], doc["rows"][2]["property"]
+    assert item.differences[0].where == f"rows[2] (property={prop}, model={model}, step={doc['rows'][2]['step']})"
+    assert item.differences[0].column == "estimate"
+    # The same change passes a looser tolerance, which the item then names.
+    loose = Tolerance(rtol=0.02)
+    assert compare_file("verification", ref, cand, loose).tolerance == loose.describe()
+
+
+def test_a_changed_table_number_is_different_in_its_cell(quick_copy, tmp_path):
+    ref = quick_copy / "tables" / "table2_violation_rate.md"
+    cand = tmp_path / ref.name
+    lines = ref.read_text().split("\n")
+    i = next(k for k, line in enumerate(lines) if line.startswith("| Theta3"))
+    cells = lines[i].split(" | ")
+    cells[2] = re.sub(r"^\d+\.\d+", lambda m: f"{float(m.group()) + 0.01:.2f}", cells[2])
+    lines[i] = " | ".join(cells)
+    cand.write_text("\n".join(lines))
+    item = compare_file("tables", ref, cand, Tolerance())
+    assert item.status == "different" and item.n_differences == 1
+    d = item.differences[0]
+    assert d.where == f"line {i + 1} (Theta3)" and d.column == "E2E" and d.candidate == cells[2]
+
+
+def test_missing_files_fail_and_extra_files_are_listed(quick_copy, tmp_path):
+    cand = _copy(quick_copy, tmp_path / "cand")
+    (cand / "verify" / "tol-s0.json").unlink()
+    (cand / "tables" / "notes.csv").write_text("a\n1\n")
+    cmp = compare_folders(quick_copy, cand)
+    status = {i.file: i.status for i in cmp.items if i.status != "byte-identical"}
+    assert status == {"verify/tol-s0.json": "missing", "tables/notes.csv": "extra"}
+    assert not cmp.ok
+
+
+def test_bad_input_is_one_line_and_exit_2(quick_copy, tmp_path, capsys):
+    r = _artifact("compare", QUICK, tmp_path / "nowhere")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [f"error: candidate {tmp_path / 'nowhere'}: no such folder"]
+    (tmp_path / "plain").mkdir()
+    assert main(["compare", str(tmp_path / "plain"), str(QUICK)]) == 2
+    assert capsys.readouterr().err == (f"error: reference {tmp_path / 'plain'}: not a results folder of "
+                                       "artifact reproduce-all (no manifest.json)\n")
+    other = _copy(quick_copy, tmp_path / "other")
+    manifest = json.loads((other / "manifest.json").read_text())
+    manifest["profile"]["name"] = "paper"
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    assert main(["compare", str(QUICK), str(other)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds profile 'quick'" in err[0] and "'paper'" in err[0]
+    assert main(["compare", str(QUICK), str(QUICK), "--rtol", "-1"]) == 2
+
+
+# -- committed results and the pipeline's paths -------------------------------------
+
+
+def _absolute_paths(folder: Path, needle: str) -> list[str]:
+    """Files under `folder` (wandb's own logs aside) whose text or Parquet strings hold `needle`."""
+    hits = []
+    for p in sorted(folder.rglob("*")):
+        if not p.is_file() or {"wandb", "wandb-runs"} & set(p.relative_to(folder).parts):
+            continue
+        if p.suffix == ".parquet":
+            t = pq.read_table(p)
+            strings = [v for f in t.schema if pa.types.is_string(f.type) for v in t[f.name].to_pylist()]
+            found = any(needle in s for s in strings if s)
+        elif p.suffix == ".pt":
+            found = needle.encode() in p.read_bytes()  # the pickled config of a training checkpoint
+        else:
+            found = p.suffix not in (".png", ".pdf") and needle in p.read_text(errors="replace")
+        if found:
+            hits.append(str(p))
+    return hits
+
+
+@pytest.mark.parametrize("profile", ["quick", "paper"])
+def test_committed_results_name_checkpoints_relative_to_their_folder(profile):
+    folder = ROOT / "results" / profile
+    for needle in ("/work/", "/home/", "/tmp/", "/root/", f"results/{profile}/runs"):
+        assert _absolute_paths(folder, needle) == [], needle
+    summary = json.loads((folder / "eval" / "tol-s0" / "summary.json").read_text())
+    assert summary["checkpoints"][0]["path"].startswith("runs/tol-s0/checkpoints/best-")
+    assert json.loads((folder / "runs" / "tol-s0" / "config.json").read_text())["out"] == "runs/tol-s0"
+
+
+def test_a_copy_of_the_committed_quick_results_has_every_step_cached(quick_copy, tmp_path, capsys):
+    cand = _copy(quick_copy, tmp_path / "cand")
+    assert main(["reproduce-all", "--profile", "quick", "--out", str(cand), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.split("\n")
+    assert len([x for x in lines if x.startswith("skip")]) == 28 and not any(x.startswith("run") for x in lines)
+
+
+# -- reproduce-all: a work folder, the reference untouched, the verdict ------------------
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny pipeline run twice: once into results/tiny (the reference), once into its default work folder."""
+    home = tmp_path_factory.mktemp("tiny")
+    (home / "driver.py").write_text(TINY_DRIVER)
+
+    def reproduce(*args):
+        return subprocess.run([sys.executable, "driver.py", "reproduce-all", "--profile", "tiny", "--jobs", "1",
+                               *args], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
+
+    first = reproduce("--out", "results/tiny")
+    assert first.returncode == 0, first.stderr[-3000:]
+    before = _snapshot(home / "results" / "tiny")
+    second = reproduce()
+    return home, first, second, before
+
+
+def test_reproduce_all_computes_in_its_work_folder_and_compares(tiny):
+    home, first, second, before = tiny
+    assert "not compared: the output folder results/tiny is the reference" in first.stdout
+    assert second.returncode == 0, second.stdout + second.stderr[-3000:]
+    assert "4 of 4 steps to run under runs/reproduce/tiny" in second.stderr
+    work = home / "runs" / "reproduce" / "tiny"
+    assert (work / "REPORT.md").exists() and (work / "eval" / "e2e-s0" / "episodes.parquet").exists()
+    assert _snapshot(home / "results" / "tiny") == before, "the reference changed"
+    out = second.stdout.strip().splitlines()
+    assert any(x.startswith("reference results/tiny, candidate runs/reproduce/tiny") for x in out)
+    assert out[-1].startswith("verdict: REPRODUCED: all ")
+    # Same seeds, same code: the weights, episodes and verification are the reference's bytes.
+    for rel in ("runs/e2e-s0/checkpoints/best-1.pt", "runs/e2e-s0/checkpoints/last.pt",
+                "eval/e2e-s0/episodes.parquet", "eval/e2e-s0/summary.json", "verify/e2e-s0.json"):
+        assert (work / rel).read_bytes() == (home / "results" / "tiny" / rel).read_bytes(), rel
+
+
+def test_a_pipeline_run_holds_no_absolute_path_of_its_machine(tiny):
+    home = tiny[0]
+    for folder in (home / "results" / "tiny", home / "runs" / "reproduce" / "tiny"):
+        assert _absolute_paths(folder, str(home)) == []
+        assert _absolute_paths(folder, str(home.resolve())) == []
+        episodes = pq.read_table(folder / "eval" / "e2e-s0" / "episodes.parquet")
+        assert set(episodes["checkpoint"].to_pylist()) == {"runs/e2e-s0/checkpoints/best-1.pt"}
+
+
+def test_reproduce_all_fails_when_the_outputs_differ_from_the_reference(tiny, tmp_path):
+    home = tiny[0]
+    ref = _copy(home / "results" / "tiny", tmp_path / "ref")
+    episodes = ref / "eval" / "e2e-s0" / "episodes.parquet"
+    table = pq.read_table(episodes)
+    length = table["path_length"].to_numpy().copy()
+    length[1] += 0.25
+    pq.write_table(table.set_column(table.schema.get_field_index("path_length"), "path_length",
+                                    pa.array(length)), episodes)
+    # Every step is cached in the work folder: only the comparison runs.
+    r = subprocess.run([sys.executable, "driver.py", "reproduce-all", "--profile", "tiny", "--jobs", "1",
+                        "--reference", str(ref)], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stdout + r.stderr[-2000:]
+    assert "every step is already done in runs/reproduce/tiny" in r.stderr
+    assert "eval/e2e-s0/episodes.parquet" in r.stdout and "path_length" in r.stdout
+    assert r.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
+    bad = subprocess.run([sys.executable, "driver.py", "reproduce-all", "--profile", "tiny", "--reference",
+                          str(tmp_path / "none")], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
+        f"error: reference {tmp_path / 'none'}: no such folder"]
