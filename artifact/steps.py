@@ -16,7 +16,7 @@ from typing import Any
 
 from .pipeline import Step
 from .profiles import Profile
-from .tracking import log_step_summary
+from .tracking import log_step_summary, pipeline_group
 
 
 def run_name(method: str, seed: int) -> str:
@@ -98,7 +98,7 @@ def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     saved = run_dir / "config.json"
     if saved.exists() and json.loads(saved.read_text()).get("config_hash") != wanted:
         shutil.rmtree(run_dir)  # a run of an older configuration: this pipeline's own cache, stale
-    summary = train(cfg, resume=True, quiet=True, root=out)
+    summary = train(cfg, resume=True, quiet=True, root=out, group=pipeline_group(out, config["method"]))
     return {"run_dir": str(run_dir.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
             "final": summary.get("final"), "wall_s": summary.get("wall_s")}
 
@@ -137,7 +137,7 @@ def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary
                for k in ("success_rate", "collision_rate", "timeout_rate", "deviation_mean")}
-    log_step_summary(out, "evaluate", method, seed, config, metrics)
+    log_step_summary(out, "evaluate", method, seed, config, metrics, group=pipeline_group(out, method))
     return {"files": {k: str(Path(v).relative_to(out)) for k, v in written.items()}}
 
 
@@ -176,7 +176,7 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     method, seed = parse_run_name(config["run"])
     metrics = {f"{p}/violation_rate": sum(r["estimate"] for r in rows if r["property"] == p)
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
-    log_step_summary(out, "verify", method, seed, config, metrics)
+    log_step_summary(out, "verify", method, seed, config, metrics, group=pipeline_group(out, method))
     target = out / "verify" / f"{config['run']}.json"
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
     return {"file": str(target.relative_to(out))}
@@ -205,7 +205,7 @@ def states_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     metrics = {f"{p}/realizable_violation_rate": float(sum(r["realizable"]["rate"] or 0.0 for r in rows
                                                           if r["property"] == p))
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
-    log_step_summary(out, "states", method, seed, config, metrics)
+    log_step_summary(out, "states", method, seed, config, metrics, group=pipeline_group(out, method))
     target = out / "verify" / f"{config['run']}-states.json"
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
     return {"file": str(target.relative_to(out))}

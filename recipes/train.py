@@ -63,11 +63,14 @@ def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
 
 
 def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
-          stop_after: int | None = None, root: str | Path | None = None) -> dict[str, Any]:
+          stop_after: int | None = None, root: str | Path | None = None,
+          group: str | None = None) -> dict[str, Any]:
     """Run (or resume) a training run; returns the summary also written to done.json.
 
     `root`, when given, is the folder that `cfg.out` is relative to (the run records
     `cfg.out` as given, so a results folder can name its runs relative to itself).
+
+    `group` names the run's wandb group (default: the method).
 
     `stop_after` ends the run early after the first checkpoint at or past that
     step, as a kill would (used by the resume tests). The run folder is locked
@@ -75,11 +78,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
     """
     cfg.validate()
     with hold_folder(Path(cfg.out) if root is None else Path(root) / cfg.out):
-        return _train(cfg, resume=resume, quiet=quiet, stop_after=stop_after, root=root)
+        return _train(cfg, resume=resume, quiet=quiet, stop_after=stop_after, root=root, group=group)
 
 
 def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | None,
-           root: str | Path | None) -> dict[str, Any]:
+           root: str | Path | None, group: str | None) -> dict[str, Any]:
     preset = get_preset(cfg.preset)
     n_hidden = len(preset.hidden_layers)
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
@@ -95,7 +98,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
     torch.set_num_threads(cfg.threads)
     run_info = {**asdict(cfg), "config_hash": chash, "curriculum": curriculum.as_dict()}
     write_json(out / "config.json", run_info)
-    log = RunLog(out, run_info, resume_step=None if state is None else state["step"], quiet=quiet)
+    log = RunLog(out, run_info, resume_step=None if state is None else state["step"], group=group)
 
     torch.manual_seed(cfg.seed)
     actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,

@@ -83,8 +83,7 @@ class EpisodeStats:
 class RunLog:
     """metrics.csv plus, when available, a wandb run; `resume_step` drops rows logged after a checkpoint."""
 
-    def __init__(self, out: Path, config: dict[str, Any], *, resume_step: int | None, quiet: bool,
-                 group: str | None = None):
+    def __init__(self, out: Path, config: dict[str, Any], *, resume_step: int | None, group: str | None = None):
         self.path = Path(out) / "metrics.csv"
         if resume_step is not None and self.path.exists():
             _truncate(self.path, resume_step)

@@ -47,3 +47,13 @@ def test_disabled_wandb_logs_nothing(tmp_path, monkeypatch):
     assert not log_step_summary(tmp_path, "verify", "e2e", 0, {}, {"Theta0/violation_rate": 0.5})
     assert not (tmp_path / "wandb-runs").exists()
     assert sync_hint(Path(tmp_path)) is None
+
+
+def test_pipeline_runs_are_grouped_by_profile_and_method(tmp_path):
+    import json
+
+    from safenav_artifact.tracking import pipeline_group
+
+    (tmp_path / "manifest.json").write_text(json.dumps({"profile": {"name": "released"}}))
+    assert pipeline_group(tmp_path, "tol") == "released/tol"
+    assert pipeline_group(tmp_path / "elsewhere", "e2e") == "elsewhere/e2e"  # no manifest: the folder's name

@@ -154,6 +154,11 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         print(json.dumps({**manifest, "comparison": comparison and comparison.as_dict()}, sort_keys=True))
     else:
         print(f"done: {out}/REPORT.md")
+        from safenav_artifact.tracking import sync_hint
+
+        hint = sync_hint(out)
+        if hint:
+            print(hint, file=sys.stderr)
         if comparison is not None:
             print(format_comparison(comparison))
         elif not args.no_compare:

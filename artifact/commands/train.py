@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from safenav_artifact.cli import EXIT_FAILED, BadInput
 
@@ -47,4 +48,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{summary['method']} seed {summary['seed']}: {summary['steps']} steps in {summary['wall_s']:.0f} s "
               f"({summary['steps_per_s']:.0f} steps/s); last-stage rolling success {f['rolling_success']:.2f}, "
               f"collision {f['rolling_collision']:.2f}; output in {cfg.out}")
+        from safenav_artifact.tracking import sync_hint
+
+        hint = sync_hint(Path(cfg.out))
+        if hint:
+            print(hint, file=sys.stderr)
     return 0
