@@ -8,6 +8,7 @@ in the same format and passes its path. File format:
     room = "baseEnv"      # a shipped room name or a room .toml path
     steps = 1_002_000     # budget at the paper profile; a multiple of frames_per_batch
     freeze = []           # 0-based hidden layers frozen during this stage
+    freeze_critic = true  # optional: freeze the critic's same layers too (default: the run's freeze_critic)
 
 A profile scales every budget: `paper` keeps the file's numbers (they must be
 whole batches), `quick` takes 1/100 of them rounded to the nearest whole batch
@@ -23,7 +24,7 @@ from pathlib import Path
 from safenav.room import RoomFileError, get_room
 
 CURRICULA_DIR = Path(__file__).parent / "curricula"
-METHODS = ("e2e", "tol", "ft")
+METHODS = ("e2e", "tol", "ft", "tol-authors")
 PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
 """Budget scale per profile."""
 
@@ -42,6 +43,8 @@ class Stage:
     """Environment steps spent in the stage (a multiple of frames_per_batch)."""
     freeze: tuple[int, ...]
     """0-based hidden layers whose weights stay constant during the stage."""
+    freeze_critic: bool | None = None
+    """Whether `freeze` applies to the critic too; None = the run's `freeze_critic` setting."""
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,9 @@ class Curriculum:
         return bounds
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "stages": [{"room": s.room, "steps": s.steps, "freeze": list(s.freeze)}
+        # freeze_critic only where a stage sets it, so curricula without it keep their config hash
+        return {"name": self.name, "stages": [{"room": s.room, "steps": s.steps, "freeze": list(s.freeze),
+                                               **({} if s.freeze_critic is None else {"freeze_critic": s.freeze_critic})}
                                               for s in self.stages]}
 
 
@@ -100,9 +105,10 @@ def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int,
     stages = []
     for i, s in enumerate(stages_raw):
         where = f"{path}: stage {i}"
-        unknown = set(s) - {"room", "steps", "freeze"}
+        unknown = set(s) - {"room", "steps", "freeze", "freeze_critic"}
         if unknown:
-            raise CurriculumError(f"{where}: unknown field(s) {sorted(unknown)}; expected room, steps, freeze")
+            raise CurriculumError(f"{where}: unknown field(s) {sorted(unknown)}; "
+                                  "expected room, steps, freeze, freeze_critic")
         room, steps, frz = s.get("room"), s.get("steps"), s.get("freeze", [])
         if not isinstance(room, str):
             raise CurriculumError(f"{where}: 'room' must be a room name")
@@ -118,7 +124,10 @@ def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int,
         if bad:
             raise CurriculumError(f"{where} ({room}): freeze {bad} out of range; the network has "
                                   f"{n_hidden} hidden layers (0..{n_hidden - 1})")
-        stages.append(Stage(room, _scale(steps, profile, frames_per_batch, where, room), tuple(sorted(set(frz)))))
+        fc = s.get("freeze_critic")
+        if fc is not None and not isinstance(fc, bool):
+            raise CurriculumError(f"{where} ({room}): 'freeze_critic' must be true or false, got {fc!r}")
+        stages.append(Stage(room, _scale(steps, profile, frames_per_batch, where, room), tuple(sorted(set(frz))), fc))
     return Curriculum(str(raw.get("name", path.stem)), tuple(stages), str(path))
 
 

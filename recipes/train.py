@@ -33,11 +33,11 @@ from safenav.preset import get_preset
 from .atomic import write_json
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .curriculum import METHODS, PROFILES, Curriculum, load_curriculum
+from .learners import LEARNERS, learner_overrides
 from .train_logging import EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
     ResumableEnv,
     TrainingError,
-    make_buffer,
     make_loss,
     make_models,
     make_optimizer,
@@ -74,8 +74,12 @@ class TrainConfig:
     """Critic learning rate (authors' code: 1e-3; the paper is silent)."""
     gamma: float = 0.99
     """Discount (paper)."""
+    learner: str = "artifact"
+    """Named learner the PPO settings start from (recipes/learners.py): "artifact" or "authors"."""
+    returns: str = "gae"
+    """Advantages: "gae" (GAE, normalised per minibatch) or "mc" (the authors': normalised Monte-Carlo returns)."""
     gae_lambda: float = 0.95
-    """GAE lambda (paper silent; the authors used Monte-Carlo returns, i.e. lambda = 1)."""
+    """GAE lambda (paper silent; the authors used Monte-Carlo returns, i.e. lambda = 1); unused with returns="mc"."""
     clip: float = 0.2
     """PPO clip epsilon (paper)."""
     epochs: int = 5
@@ -87,11 +91,13 @@ class TrainConfig:
     value_coef: float = 0.5
     """Critic loss weight (authors' code; separate networks, so it only scales the critic's step)."""
     max_grad_norm: float = 0.5
-    """Gradient-norm clip per update (common PPO default; the paper is silent)."""
+    """Gradient-norm clip per update (common PPO default; the paper is silent); 0 = no clipping."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for the learner only (value targets of order 1); the task is unchanged."""
     freeze_critic: bool = False
-    """Freeze the critic's layers too (False = actor only, as the authors' code)."""
+    """Freeze the critic's layers too (False = actor only); a stage's own freeze_critic overrides it."""
+    optimizer_scope: str = "stage"
+    """"stage": a fresh Adam per stage over the trainable parameters; "run": one Adam for the whole curriculum (the authors')."""
     checkpoint_every: int = 120_000
     """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
     threads: int = 1
@@ -119,11 +125,21 @@ class TrainConfig:
         if self.checkpoint_every % self.frames_per_batch:
             raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
                              f"frames_per_batch={self.frames_per_batch}")
+        for name, known in (("learner", tuple(LEARNERS)), ("returns", ("gae", "mc")),
+                            ("optimizer_scope", ("stage", "run"))):
+            if getattr(self, name) not in known:
+                raise ConfigError(f"{name} must be one of {list(known)}, got {getattr(self, name)!r}")
+        if not self.max_grad_norm >= 0:
+            raise ConfigError(f"max_grad_norm must be >= 0 (0 = no clipping), got {self.max_grad_norm}")
+
+
+_HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
+"""Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
 
 
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
     """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum."""
-    d = {k: v for k, v in asdict(cfg).items() if k != "out"}
+    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in _HASH_NEUTRAL and _HASH_NEUTRAL[k] == v)}
     d["curriculum"] = curriculum.as_dict()
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
@@ -172,19 +188,20 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
     meta = {"preset": preset.name, "obs_size": preset.sensor.obs_size, "n_actions": preset.n_actions,
             "hidden": list(preset.hidden_layers), "method": curriculum.name, "seed": cfg.seed,
             "config_hash": chash}
-    buffer = make_buffer(cfg.frames_per_batch, cfg.minibatch)
     pbar = progress_bar(curriculum.total_steps, step, quiet)
     timing = {"collect_s": 0.0, "update_s": 0.0}
     t_run = time.perf_counter()
     steps_run = 0
     last = len(curriculum.stages) - 1
+    optim = None
 
     for i, (stage, (start, end)) in enumerate(zip(curriculum.stages, curriculum.stage_bounds(), strict=True)):
         if step >= end:
             continue
         env = ResumableEnv(stage.room, cfg.num_envs, preset=preset, seed=cfg.seed + 1_000_003 * i,
                            shortest_paths=False)
-        optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg)
+        optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg, freeze_critic=stage.freeze_critic,
+                               previous=optim)
         adv, loss_module = make_loss(actor, critic, cfg)
         mid_stage = step > start
         if mid_stage:
@@ -192,6 +209,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
             optim.load_state_dict(state["optimizer"])
         else:
             stats.new_stage(cfg.num_envs)
+            if state is not None and step == state["step"] and cfg.optimizer_scope == "run":
+                optim.load_state_dict(state["optimizer"])  # the run's one Adam carries over the stage change
         collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
                               auto_register_policy_transforms=False)
         # The RNG is set after the collector is built, so construction cannot shift it.
@@ -205,7 +224,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
             t1 = time.perf_counter()
             stats.update(data)
             try:
-                losses = ppo_update(data, adv, loss_module, optim, buffer, cfg)
+                losses = ppo_update(data, adv, loss_module, optim, cfg)
             except TrainingError as e:
                 collector.shutdown()
                 raise TrainingError(f"step {step}, stage {i} ({stage.room}): {e}") from None
@@ -319,11 +338,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         if f.name in ("method", "seed", "profile", "preset", "out"):
             continue
         flag = "--" + f.name.replace("_", "-")
-        help_ = f"{docs.get(f.name, '')} (default {f.default})"
+        help_ = f"{docs.get(f.name, '')} (default {f.default}, or the --learner's setting)"
+        # default None: config_from_args tells a flag the user gave from the --learner's setting
         if f.type in ("bool", bool):
-            p.add_argument(flag, type=_bool, default=f.default, metavar="{true,false}", help=help_)
+            p.add_argument(flag, type=_bool, default=None, metavar="{true,false}", help=help_)
         else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=help_)
+            p.add_argument(flag, type=type(f.default), default=None, help=help_)
 
 
 def _field_docs(cls) -> dict[str, str]:
@@ -338,10 +358,14 @@ def _field_docs(cls) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if hasattr(args, f.name)}
+    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
     if getattr(args, "curriculum", None):
         kw["method"] = args.curriculum
-    return replace(TrainConfig(), **kw)
+    try:
+        base = learner_overrides(kw.get("learner", "artifact"))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return replace(TrainConfig(), **{**base, **kw})
 
 
 def _bool(s: str) -> bool:

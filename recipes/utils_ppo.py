@@ -12,13 +12,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.data import (
-    Categorical,
-    Composite,
-    LazyTensorStorage,
-    SamplerWithoutReplacement,
-    TensorDictReplayBuffer,
-)
+from torchrl.data import Categorical, Composite
 from torchrl.envs import ExplorationType
 from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
@@ -99,20 +93,23 @@ def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
     return actor_net, critic_net, actor, critic
 
 
-def make_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg) -> tuple[GAE, ClipPPOLoss]:
-    adv = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+def make_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg) -> tuple[GAE | None, ClipPPOLoss]:
+    """The advantage module (GAE, or None for Monte-Carlo returns) and TorchRL's clipped PPO loss.
+
+    `functional=False` runs the actor and critic modules as they are instead of
+    swapping their parameters into them on every call: the same tensors and the
+    same arithmetic, less bookkeeping. With Monte-Carlo returns the advantages are
+    used as given (the authors' learner does not normalise them again).
+    """
+    mc = cfg.returns == "mc"
+    adv = None if mc else GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
     loss = ClipPPOLoss(
         actor_network=actor, critic_network=critic, clip_epsilon=cfg.clip,
         entropy_coeff=cfg.entropy_coef, critic_coeff=cfg.value_coef,
-        loss_critic_type="l2", normalize_advantage=True,
+        loss_critic_type="l2", normalize_advantage=not mc, functional=False,
+        log_explained_variance=False,
     )
     return adv, loss
-
-
-def make_buffer(frames_per_batch: int, minibatch: int) -> TensorDictReplayBuffer:
-    """One batch, sampled in minibatches without replacement (one pass = one epoch)."""
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
-                                  sampler=SamplerWithoutReplacement(), batch_size=minibatch)
 
 
 def freeze(net: nn.Sequential, layers: tuple[int, ...]) -> list[nn.Parameter]:
@@ -129,15 +126,22 @@ def freeze(net: nn.Sequential, layers: tuple[int, ...]) -> list[nn.Parameter]:
     return [p for p in net.parameters() if id(p) not in frozen]
 
 
-def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: tuple[int, ...],
-                   cfg) -> torch.optim.Adam:
-    """Adam over the trainable parameters only, rebuilt per stage.
+def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: tuple[int, ...], cfg, *,
+                   freeze_critic: bool | None = None, previous: torch.optim.Adam | None = None) -> torch.optim.Adam:
+    """Freeze a stage's layers; return the Adam that trains the stage.
 
-    Frozen parameters are not in the optimizer at all: Adam's moments would
-    otherwise keep moving them after their gradient stops.
+    `optimizer_scope="stage"`: a fresh Adam over the trainable parameters only;
+    frozen parameters are not in it at all (Adam's moments would otherwise keep
+    moving them after their gradient stops). `optimizer_scope="run"` (the authors'
+    code): one Adam over every parameter for the whole curriculum, `previous` when
+    given. `freeze_critic` (the stage's own flag) overrides `cfg.freeze_critic`.
     """
     actor_params = freeze(actor_net, frozen)
-    critic_params = freeze(critic_net, frozen if cfg.freeze_critic else ())
+    critic_params = freeze(critic_net, frozen if (cfg.freeze_critic if freeze_critic is None else freeze_critic) else ())
+    if cfg.optimizer_scope == "run":
+        if previous is not None:
+            return previous
+        actor_params, critic_params = list(actor_net.parameters()), list(critic_net.parameters())
     return torch.optim.Adam([{"params": actor_params, "lr": cfg.lr},
                              {"params": critic_params, "lr": cfg.critic_lr}], lr=cfg.lr)
 
@@ -145,40 +149,110 @@ def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: 
 # -- one PPO update ----------------------------------------------------------
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
+LOGGED = (*LOSS_KEYS, "kl_approx", "clip_fraction", "entropy")
+_LOSS_INPUTS = ("observation", "action", "action_log_prob", "advantage", "value_target")
 
 
-def ppo_update(data: TensorDictBase, adv: GAE, loss_module: ClipPPOLoss, optim: torch.optim.Optimizer,
-               buffer: TensorDictReplayBuffer, cfg) -> dict[str, float]:
-    """`cfg.epochs` passes over one batch; the mean losses, KL and clip fraction."""
+def ppo_update(data: TensorDictBase, adv: GAE | None, loss_module: ClipPPOLoss, optim: torch.optim.Optimizer,
+               cfg) -> dict[str, float]:
+    """`cfg.epochs` passes over one batch; the mean losses, KL and clip fraction.
+
+    `cfg.returns == "gae"` (the artifact's learner): GAE once per batch, then each
+    epoch is one random permutation of the batch cut into minibatches. The
+    permutations are the ones TorchRL's `SamplerWithoutReplacement` drew in the
+    replay-buffer loop this replaces (one `torch.randperm` per epoch, plus the one
+    it drew eagerly when the last epoch ran out), so results are the same bit for
+    bit, while the minibatches are slices of one gathered copy per epoch.
+
+    `cfg.returns == "mc"` (the authors' learner): normalised Monte-Carlo returns,
+    and every epoch one gradient step on the full batch; see `_mc_update`.
+    """
     scale = cfg.reward_scale
     if scale != 1.0:  # learner-side only: the task's rewards are unchanged
         data.set(("next", "reward"), data.get(("next", "reward")) * scale)
+    if cfg.returns == "mc":
+        return _mc_update(data, loss_module, optim, cfg)
     with torch.no_grad():
         data = adv(data)  # once per batch (CleanRL); the advantages are then normalised per minibatch
-    # Only what the loss reads goes into the buffer: sampling copies every key.
-    buffer.empty()
-    buffer.extend(data.select("observation", "action", "action_log_prob", "advantage", "value_target",
-                              "state_value").reshape(-1))
+    flat = data.select(*_LOSS_INPUTS).reshape(-1)
+    n, mb = flat.shape[0], cfg.minibatch
+    perms = [torch.randperm(n) for _ in range(cfg.epochs + 1)]  # the last one is unused but keeps the RNG stream
     params = [p for g in optim.param_groups for p in g["params"]]
-    logged = (*LOSS_KEYS, "kl_approx", "clip_fraction", "entropy")
-    sums = torch.zeros(len(logged))
-    n = 0
+    sums = torch.zeros(len(LOGGED))
+    steps = 0
+    for perm in perms[:-1]:
+        shuffled = flat[perm]
+        for start in range(0, n, mb):
+            sums += _step(loss_module, shuffled[start:start + mb], optim, params, cfg)
+            steps += 1
+    return _mean_losses(sums, steps)
+
+
+def _step(loss_module: ClipPPOLoss, batch: TensorDictBase, optim: torch.optim.Optimizer,
+          params: list[nn.Parameter], cfg) -> torch.Tensor:
+    """One gradient step; the logged quantities of its loss.
+
+    With the run-wide Adam, gradients are zeroed in place as torch 1.x's
+    `zero_grad()` did in the authors' code: a frozen parameter keeps a zero
+    gradient, so Adam's momentum still moves it for a few dozen steps after its
+    freeze, as in their runs.
+    """
+    out = loss_module(batch)
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    if not torch.isfinite(total):
+        bad = [k for k in LOSS_KEYS if not torch.isfinite(out[k])]
+        raise TrainingError(f"non-finite loss ({', '.join(bad) or 'total'}); stopping before the "
+                            "optimizer step, earlier checkpoints are untouched")
+    optim.zero_grad(set_to_none=cfg.optimizer_scope != "run")
+    total.backward()
+    if cfg.max_grad_norm > 0:  # 0 = no clipping (the authors' learner)
+        nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+    optim.step()
+    return torch.stack([out[k].detach().float().mean() for k in LOGGED])
+
+
+def _mean_losses(sums: torch.Tensor, steps: int) -> dict[str, float]:
+    return {k.replace("kl_approx", "kl"): v for k, v in zip(LOGGED, (sums / steps).tolist(), strict=True)}
+
+
+def mc_returns(reward: torch.Tensor, terminated: torch.Tensor, gamma: float) -> torch.Tensor:
+    """Discounted returns, computed backwards along each env's row of a [envs, T, 1] batch.
+
+    As the authors' PPO.py: the sum restarts at a terminal step (crash or goal);
+    a timeout is not terminal, so its return runs on into the next episode's
+    first steps of the row; nothing is bootstrapped at the row's end.
+    Accumulated in float64 (the authors summed Python floats), returned as float32.
+    """
+    r = reward.squeeze(-1).to(torch.float64)
+    term = terminated.squeeze(-1)
+    out = torch.empty_like(r)
+    acc = torch.zeros(r.shape[0], dtype=torch.float64)
+    for t in range(r.shape[1] - 1, -1, -1):
+        acc = torch.where(term[:, t], 0.0, acc * gamma) + r[:, t]
+        out[:, t] = acc
+    return out.to(torch.float32).unsqueeze(-1)
+
+
+def _mc_update(data: TensorDictBase, loss_module: ClipPPOLoss, optim: torch.optim.Optimizer, cfg) -> dict[str, float]:
+    """The authors' update: normalised MC returns, then `cfg.epochs` full-batch gradient steps.
+
+    The critic regresses the normalised returns (mean 0, std 1, +1e-7 as the
+    authors); the advantage is normalised return - V(s), with V from the current
+    critic at every epoch, detached and not normalised again.
+    """
+    ret = mc_returns(data.get(("next", "reward")), data.get(("next", "terminated")), cfg.gamma).reshape(-1, 1)
+    ret = (ret - ret.mean()) / (ret.std() + 1e-7)
+    flat = data.select("observation", "action", "action_log_prob").reshape(-1)
+    flat.set("value_target", ret)
+    critic = loss_module.critic_network
+    obs = flat.get("observation")
+    params = [p for g in optim.param_groups for p in g["params"]]
+    sums = torch.zeros(len(LOGGED))
     for _ in range(cfg.epochs):
-        for batch in buffer:
-            out = loss_module(batch)
-            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-            if not torch.isfinite(total):
-                bad = [k for k in LOSS_KEYS if not torch.isfinite(out[k])]
-                raise TrainingError(f"non-finite loss ({', '.join(bad) or 'total'}); stopping before the "
-                                    "optimizer step, earlier checkpoints are untouched")
-            optim.zero_grad(set_to_none=True)
-            total.backward()
-            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-            optim.step()
-            sums += torch.stack([out[k].detach().float().mean() for k in logged])
-            n += 1
-    sums = (sums / n).tolist()
-    return {k.replace("kl_approx", "kl"): v for k, v in zip(logged, sums, strict=True)}
+        with torch.no_grad():
+            flat.set("advantage", ret - critic.module(obs))
+        sums += _step(loss_module, flat, optim, params, cfg)
+    return _mean_losses(sums, cfg.epochs)
 
 
 # -- evaluation --------------------------------------------------------------

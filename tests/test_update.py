@@ -1,0 +1,231 @@
+"""The PPO update: bit-identical to the replay-buffer loop it replaced; the authors' learner's returns and steps.
+
+The artifact learner's committed results were trained with the replay-buffer
+update kept below (`_reference_update`, a frozen copy). The fast update must give
+the same losses, gradients, weights, Adam state and RNG stream bit for bit, on a
+real batch from a real TorchRL collector in a real SAPIEN room.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from dataclasses import replace
+
+import pytest
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+os.environ["WANDB_MODE"] = "disabled"
+
+from safenav.preset import get_preset  # noqa: E402
+from safenav_recipes.learners import learner_overrides  # noqa: E402
+from safenav_recipes.train import ConfigError, TrainConfig, config_from_args  # noqa: E402
+from safenav_recipes.utils_ppo import (  # noqa: E402
+    ResumableEnv,
+    make_loss,
+    make_models,
+    make_optimizer,
+    mc_returns,
+    ppo_update,
+)
+
+
+# -- the update as it was when the committed results were trained (frozen copy) --
+
+def _reference_loss(actor, critic, cfg) -> tuple[GAE, ClipPPOLoss]:
+    adv = GAE(gamma=cfg.gamma, lmbda=cfg.gae_lambda, value_network=critic, average_gae=False)
+    loss = ClipPPOLoss(actor_network=actor, critic_network=critic, clip_epsilon=cfg.clip,
+                       entropy_coeff=cfg.entropy_coef, critic_coeff=cfg.value_coef,
+                       loss_critic_type="l2", normalize_advantage=True)
+    return adv, loss
+
+
+def _reference_update(data: TensorDictBase, adv, loss_module, optim, buffer, cfg) -> dict[str, float]:
+    keys = ("loss_objective", "loss_critic", "loss_entropy")
+    if cfg.reward_scale != 1.0:
+        data.set(("next", "reward"), data.get(("next", "reward")) * cfg.reward_scale)
+    with torch.no_grad():
+        data = adv(data)
+    buffer.empty()
+    buffer.extend(data.select("observation", "action", "action_log_prob", "advantage", "value_target",
+                              "state_value").reshape(-1))
+    params = [p for g in optim.param_groups for p in g["params"]]
+    logged = (*keys, "kl_approx", "clip_fraction", "entropy")
+    sums = torch.zeros(len(logged))
+    n = 0
+    for _ in range(cfg.epochs):
+        for batch in buffer:
+            out = loss_module(batch)
+            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            optim.zero_grad(set_to_none=True)
+            total.backward()
+            nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            optim.step()
+            sums += torch.stack([out[k].detach().float().mean() for k in logged])
+            n += 1
+    sums = (sums / n).tolist()
+    return {k.replace("kl_approx", "kl"): v for k, v in zip(logged, sums, strict=True)}
+
+
+# -- a real batch ---------------------------------------------------------------
+
+def _batches(cfg: TrainConfig, room: str, n: int) -> list[TensorDictBase]:
+    """`n` batches from a real collector, with the networks of a fresh seeded run."""
+    torch.set_num_threads(cfg.threads)
+    preset = get_preset(cfg.preset)
+    torch.manual_seed(cfg.seed)
+    _, _, actor, _ = make_models(preset.sensor.obs_size, preset.hidden_layers, preset.n_actions)
+    env = ResumableEnv(room, cfg.num_envs, preset=preset, seed=cfg.seed, shortest_paths=False)
+    collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=n * cfg.frames_per_batch,
+                          auto_register_policy_transforms=False)
+    out = [d.clone() for d in collector]
+    collector.shutdown()
+    return out
+
+
+def _learner(cfg: TrainConfig, frozen: tuple[int, ...] = ()):
+    preset = get_preset(cfg.preset)
+    torch.manual_seed(cfg.seed + 7)
+    actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
+                                                       preset.n_actions)
+    return actor_net, critic_net, actor, critic, make_optimizer(actor_net, critic_net, frozen, cfg)
+
+
+def _state(actor_net, critic_net, optim) -> dict[str, torch.Tensor]:
+    """Weights, last gradients and Adam moments, flattened to one dict."""
+    out = {}
+    for tag, net in (("actor", actor_net), ("critic", critic_net)):
+        for k, p in net.named_parameters():
+            out[f"{tag}.{k}"] = p.detach().clone()
+            out[f"{tag}.{k}.grad"] = p.grad.clone()
+            for sk, sv in optim.state[p].items():
+                out[f"{tag}.{k}.{sk}"] = sv.clone()
+    return out
+
+
+@pytest.fixture(scope="module")
+def artifact_batches() -> list[TensorDictBase]:
+    return _batches(TrainConfig(), "finalEnv", 2)
+
+
+def test_artifact_update_is_bit_identical_to_the_replay_buffer_loop(artifact_batches):
+    """Today's defaults, two consecutive updates: same losses, grads, weights, Adam state and RNG stream."""
+    cfg = TrainConfig()
+    results = []
+    for fast in (False, True):
+        actor_net, critic_net, actor, critic, optim = _learner(cfg)
+        torch.manual_seed(123)
+        losses = []
+        if fast:
+            adv, loss = make_loss(actor, critic, cfg)
+            for d in artifact_batches:
+                losses.append(ppo_update(d.clone(), adv, loss, optim, cfg))
+        else:
+            adv, loss = _reference_loss(actor, critic, cfg)
+            buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.frames_per_batch),
+                                            sampler=SamplerWithoutReplacement(), batch_size=cfg.minibatch)
+            for d in artifact_batches:
+                losses.append(_reference_update(d.clone(), adv, loss, optim, buffer, cfg))
+        results.append((losses, _state(actor_net, critic_net, optim), torch.get_rng_state()))
+    (ref_losses, ref_state, ref_rng), (new_losses, new_state, new_rng) = results
+    assert new_losses == ref_losses  # floats compared exactly
+    assert ref_state.keys() == new_state.keys()
+    different = [k for k in ref_state if not torch.equal(ref_state[k], new_state[k])]
+    assert different == []
+    assert torch.equal(ref_rng, new_rng)  # the next collection samples the same actions
+    # and the update did something
+    _, _, _, _, fresh = _learner(cfg)
+    assert not torch.equal(next(iter(fresh.param_groups[0]["params"])), new_state["actor.0.weight"])
+
+
+# -- the authors' learner -------------------------------------------------------
+
+def test_mc_returns_restart_only_at_terminal_steps():
+    # one row: reward 1 each step; terminal at t=2; t=4 a timeout (truncated, not terminal): no restart
+    r = torch.ones(1, 6, 1)
+    term = torch.tensor([[False, False, True, False, False, False]]).unsqueeze(-1)
+    got = mc_returns(r, term, 0.5).squeeze()
+    # backwards: t5 = 1; t4 = 1 + .5; t3 = 1 + .75; t2 terminal: 1; t1 = 1.5; t0 = 1.75
+    assert got.tolist() == [1.75, 1.5, 1.0, 1.75, 1.5, 1.0]
+    # rows are separate streams: no return crosses from one env's row into another's
+    two = mc_returns(torch.tensor([[[0.0], [0.0]], [[5.0], [0.0]]]), torch.zeros(2, 2, 1, dtype=torch.bool), 0.9)
+    assert two.squeeze(-1).tolist() == [[0.0, 0.0], [5.0, 0.0]]
+
+
+def test_authors_update_matches_their_loss_by_hand():
+    """Every epoch = one full-batch step on -min(rA, clip(r)A) + 0.5 MSE(V, R) - 0.01 H, R the normalised MC
+    return, A = R - V(s) from the current critic, no clipping of gradients, one Adam with two groups."""
+    base = replace(TrainConfig(), **learner_overrides("authors"))
+    cfg = replace(base, num_envs=4, frames_per_batch=400, minibatch=400, epochs=3, preset="released")
+    data = _batches(cfg, "finalEnv", 1)[0]
+    runs = []
+    for by_hand in (False, True):
+        actor_net, critic_net, actor, critic, optim = _learner(cfg)
+        assert [g["lr"] for g in optim.param_groups] == [3e-4, 1e-3]
+        if not by_hand:
+            adv, loss = make_loss(actor, critic, cfg)
+            assert adv is None
+            ppo_update(data.clone(), adv, loss, optim, cfg)
+        else:
+            ret = mc_returns(data["next", "reward"], data["next", "terminated"], 0.99).reshape(-1)
+            ret = (ret - ret.mean()) / (ret.std() + 1e-7)
+            obs, act = data["observation"].reshape(-1, data["observation"].shape[-1]), data["action"].reshape(-1)
+            old_lp = data["action_log_prob"].reshape(-1)
+            for _ in range(cfg.epochs):
+                dist = torch.distributions.Categorical(logits=actor_net(obs))
+                v = critic_net(obs).squeeze(-1)
+                a = ret - v.detach()
+                ratio = torch.exp(dist.log_prob(act) - old_lp)
+                surr = torch.min(ratio * a, torch.clamp(ratio, 0.8, 1.2) * a)
+                total = (-surr).mean() + 0.5 * ((v - ret) ** 2).mean() - 0.01 * dist.entropy().mean()
+                optim.zero_grad()
+                total.backward()
+                optim.step()
+        runs.append([p.detach().clone() for p in [*actor_net.parameters(), *critic_net.parameters()]])
+    for a, b in zip(*runs, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)  # same maths, another float order
+
+
+def test_authors_learner_settings_and_cli():
+    import argparse
+
+    from safenav_recipes.train import add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    cfg = config_from_args(p.parse_args(["--out", "x", "--learner", "authors", "--num-envs", "1"]))
+    assert (cfg.learner, cfg.returns, cfg.epochs, cfg.minibatch, cfg.frames_per_batch) == ("authors", "mc", 80, 6000,
+                                                                                            6000)
+    assert (cfg.max_grad_norm, cfg.reward_scale, cfg.optimizer_scope, cfg.num_envs) == (0.0, 1.0, "run", 1)
+    assert config_from_args(p.parse_args(["--out", "x"])) == replace(TrainConfig(), out="x")
+    with pytest.raises(ConfigError, match="unknown learner"):
+        config_from_args(p.parse_args(["--out", "x", "--learner", "mine"]))
+    with pytest.raises(ConfigError, match="returns must be one of"):
+        replace(TrainConfig(), returns="td").validate()
+
+
+def test_run_wide_adam_moves_frozen_weights_only_by_momentum():
+    """optimizer_scope="run" (the authors'): frozen layers stay in the one Adam with zero gradients, so they drift
+    a little after the freeze and then settle; "stage" (default) leaves their bits unchanged."""
+    cfg = replace(replace(TrainConfig(), **learner_overrides("authors")), num_envs=4, frames_per_batch=400,
+                  minibatch=400, epochs=30, preset="released")
+    data = _batches(cfg, "finalEnv", 1)[0]
+    drift = {}
+    for scope in ("run", "stage"):
+        c = replace(cfg, optimizer_scope=scope)
+        actor_net, critic_net, actor, critic, optim = _learner(c)
+        adv, loss = make_loss(actor, critic, c)
+        ppo_update(data.clone(), adv, loss, optim, c)  # stage 0: nothing frozen
+        optim = make_optimizer(actor_net, critic_net, (0,), c, previous=optim)
+        before = actor_net[0].weight.detach().clone()
+        ppo_update(data.clone(), adv, loss, optim, c)
+        drift[scope] = (actor_net[0].weight - before).abs().max().item()
+        assert not actor_net[0].weight.requires_grad
+    assert drift["stage"] == 0.0
+    assert drift["run"] > 0.0
