@@ -88,6 +88,8 @@ def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
         TensorDictModule(actor_net, in_keys=["observation"], out_keys=["logits"]),
         in_keys=["logits"], spec=Composite(action=Categorical(n_actions, dtype=torch.int64)),
         distribution_class=torch.distributions.Categorical, return_log_prob=True, default_interaction_type=ExplorationType.RANDOM,
+        # the logits come from our own network: argument checks only cost time (same values, same samples)
+        distribution_kwargs={"validate_args": False},
     )
     critic = ValueOperator(critic_net, in_keys=["observation"])
     return actor_net, critic_net, actor, critic
@@ -142,8 +144,9 @@ def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: 
         if previous is not None:
             return previous
         actor_params, critic_params = list(actor_net.parameters()), list(critic_net.parameters())
+    # foreach: the same per-element arithmetic as the single-tensor loop (bit-identical, tested), fewer calls
     return torch.optim.Adam([{"params": actor_params, "lr": cfg.lr},
-                             {"params": critic_params, "lr": cfg.critic_lr}], lr=cfg.lr)
+                             {"params": critic_params, "lr": cfg.critic_lr}], lr=cfg.lr, foreach=True)
 
 
 # -- one PPO update ----------------------------------------------------------

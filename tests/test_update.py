@@ -8,7 +8,6 @@ real batch from a real TorchRL collector in a real SAPIEN room.
 
 from __future__ import annotations
 
-import copy
 import os
 from dataclasses import replace
 
@@ -34,7 +33,6 @@ from safenav_recipes.utils_ppo import (  # noqa: E402
     mc_returns,
     ppo_update,
 )
-
 
 # -- the update as it was when the committed results were trained (frozen copy) --
 
@@ -89,11 +87,17 @@ def _batches(cfg: TrainConfig, room: str, n: int) -> list[TensorDictBase]:
     return out
 
 
-def _learner(cfg: TrainConfig, frozen: tuple[int, ...] = ()):
+def _learner(cfg: TrainConfig, frozen: tuple[int, ...] = (), reference: bool = False):
+    """Fresh seeded networks and their Adam (`reference`: built as when the committed results were trained)."""
     preset = get_preset(cfg.preset)
     torch.manual_seed(cfg.seed + 7)
     actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
                                                        preset.n_actions)
+    if reference:
+        actor.module[-1].distribution_kwargs.pop("validate_args")  # torch's default: checked arguments
+        optim = torch.optim.Adam([{"params": list(actor_net.parameters()), "lr": cfg.lr},
+                                  {"params": list(critic_net.parameters()), "lr": cfg.critic_lr}], lr=cfg.lr)
+        return actor_net, critic_net, actor, critic, optim
     return actor_net, critic_net, actor, critic, make_optimizer(actor_net, critic_net, frozen, cfg)
 
 
@@ -119,7 +123,7 @@ def test_artifact_update_is_bit_identical_to_the_replay_buffer_loop(artifact_bat
     cfg = TrainConfig()
     results = []
     for fast in (False, True):
-        actor_net, critic_net, actor, critic, optim = _learner(cfg)
+        actor_net, critic_net, actor, critic, optim = _learner(cfg, reference=not fast)
         torch.manual_seed(123)
         losses = []
         if fast:
