@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, set_skip_existing
 from torch import nn
 from torchrl.data import Categorical, Composite
 from torchrl.envs import ExplorationType
@@ -247,14 +247,18 @@ def _mc_update(data: TensorDictBase, loss_module: ClipPPOLoss, optim: torch.opti
     ret = (ret - ret.mean()) / (ret.std() + 1e-7)
     flat = data.select("observation", "action", "action_log_prob").reshape(-1)
     flat.set("value_target", ret)
-    critic = loss_module.critic_network
+    critic_net = loss_module.critic_network.module
     obs = flat.get("observation")
     params = [p for g in optim.param_groups for p in g["params"]]
     sums = torch.zeros(len(LOGGED))
     for _ in range(cfg.epochs):
-        with torch.no_grad():
-            flat.set("advantage", ret - critic.module(obs))
-        sums += _step(loss_module, flat, optim, params, cfg)
+        # One critic forward per epoch, as the authors' loop: V with its graph for the critic's loss, detached
+        # for the advantage; skip_existing makes ClipPPOLoss use this "state_value" instead of a second forward.
+        v = critic_net(obs)
+        flat.set("state_value", v)
+        flat.set("advantage", ret - v.detach())
+        with set_skip_existing(True):
+            sums += _step(loss_module, flat, optim, params, cfg)
     return _mean_losses(sums, cfg.epochs)
 
 

@@ -175,7 +175,13 @@ def test_authors_update_matches_their_loss_by_hand():
         if not by_hand:
             adv, loss = make_loss(actor, critic, cfg)
             assert adv is None
+            calls = {"actor": 0, "critic": 0}
+            hooks = [net.register_forward_hook(lambda *_, k=k, c=calls: c.__setitem__(k, c[k] + 1))
+                     for k, net in (("actor", actor_net), ("critic", critic_net))]
             ppo_update(data.clone(), adv, loss, optim, cfg)
+            for h in hooks:
+                h.remove()
+            assert calls == {"actor": cfg.epochs, "critic": cfg.epochs}  # one forward of each net per epoch
         else:
             ret = mc_returns(data["next", "reward"], data["next", "terminated"], 0.99).reshape(-1)
             ret = (ret - ret.mean()) / (ret.std() + 1e-7)
