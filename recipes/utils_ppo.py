@@ -173,6 +173,8 @@ def ppo_update(data: TensorDictBase, adv: GAE | None, loss_module: ClipPPOLoss, 
     scale = cfg.reward_scale
     if scale != 1.0:  # learner-side only: the task's rewards are unchanged
         data.set(("next", "reward"), data.get(("next", "reward")) * scale)
+    if cfg.optimizer_scope == "run":
+        _keep_zero_grads(optim)
     if cfg.returns == "mc":
         return _mc_update(data, loss_module, optim, cfg)
     with torch.no_grad():
@@ -212,6 +214,20 @@ def _step(loss_module: ClipPPOLoss, batch: TensorDictBase, optim: torch.optim.Op
         nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
     optim.step()
     return torch.stack([out[k].detach().float().mean() for k in LOGGED])
+
+
+def _keep_zero_grads(optim: torch.optim.Optimizer) -> None:
+    """Give a zero gradient to every parameter Adam has stepped but that holds none (after a resume).
+
+    Under torch 1.x's `zero_grad()` a parameter that once had a gradient keeps a
+    zero one, and Adam keeps stepping it; a resumed run has lost those tensors, so
+    without this its frozen weights would stop drifting where the uninterrupted
+    run's still drift.
+    """
+    for g in optim.param_groups:
+        for p in g["params"]:
+            if p.grad is None and optim.state.get(p):
+                p.grad = torch.zeros_like(p)
 
 
 def _mean_losses(sums: torch.Tensor, steps: int) -> dict[str, float]:

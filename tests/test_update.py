@@ -239,3 +239,42 @@ def test_run_wide_adam_moves_frozen_weights_only_by_momentum():
         assert not actor_net[0].weight.requires_grad
     assert drift["stage"] == 0.0
     assert drift["run"] > 0.0
+
+
+# -- the authors' ToL and the per-stage critic freeze ------------------------------
+
+def test_tol_authors_curriculum_and_unchanged_shipped_ones(tmp_path):
+    from safenav_recipes.curriculum import CurriculumError, load_curriculum
+
+    get = lambda m: load_curriculum(m, profile="paper", frames_per_batch=6000, n_hidden=2)  # noqa: E731
+    tol_a = get("tol-authors")
+    assert [(s.room, s.steps, s.freeze, s.freeze_critic) for s in tol_a.stages] == [
+        ("baseEnv", 1_002_000, (), None), ("intEnv", 1_998_000, (), None), ("finalEnv", 3_000_000, (0, 1), True)]
+    assert tol_a.as_dict()["stages"][2]["freeze_critic"] is True
+    for m in ("e2e", "tol", "ft"):  # no new key: their config hashes stay those of the committed runs
+        assert all(set(s) == {"room", "steps", "freeze"} for s in get(m).as_dict()["stages"])
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = [0]\nfreeze_critic = "yes"\n')
+    with pytest.raises(CurriculumError, match=r"bad.toml: stage 0 \(baseEnv\): 'freeze_critic' must be true or false"):
+        get(str(bad))
+
+
+def test_authors_learner_resumes_bit_exactly_across_a_stage_change(tmp_path):
+    """The run-wide Adam is carried over the stage change, also when a run is killed there and resumed."""
+    from safenav_recipes.checkpoint import load_checkpoint
+    from safenav_recipes.train import train
+
+    cur = tmp_path / "c.toml"
+    cur.write_text('name = "c"\n[[stages]]\nroom = "baseEnv"\nsteps = 800\nfreeze = []\n'
+                   '[[stages]]\nroom = "finalEnv"\nsteps = 800\nfreeze = [0, 1]\nfreeze_critic = true\n')
+    cfg = replace(replace(TrainConfig(), **learner_overrides("authors")), method=str(cur), profile="paper",
+                  preset="released", num_envs=4, frames_per_batch=400, minibatch=400, epochs=3, checkpoint_every=400)
+    train(replace(cfg, out=str(tmp_path / "full")), quiet=True)
+    assert train(replace(cfg, out=str(tmp_path / "cut")), quiet=True, stop_after=800) == {"stopped_at": 800}
+    train(replace(cfg, out=str(tmp_path / "cut")), resume=True, quiet=True)
+    a = load_checkpoint(tmp_path / "full" / "checkpoints" / "last.pt")
+    b = load_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")
+    for net in ("actor", "critic"):
+        assert all(torch.equal(a[net][k], b[net][k]) for k in a[net])
+    # one Adam for the run: its step count runs on over both stages (2 + 2 updates x 3 epochs)
+    assert {int(s["step"]) for s in a["optimizer"]["state"].values()} == {12}
