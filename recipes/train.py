@@ -38,6 +38,7 @@ from .train_logging import EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
     ResumableEnv,
     TrainingError,
+    collection_policy,
     make_loss,
     make_models,
     make_optimizer,
@@ -172,6 +173,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
     torch.manual_seed(cfg.seed)
     actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
                                                        preset.n_actions)
+    policy = collection_policy(actor_net)
     stats = EpisodeStats(cfg.num_envs)
     best: list[dict] = []
     step = 0
@@ -211,7 +213,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
             stats.new_stage(cfg.num_envs)
             if state is not None and step == state["step"] and cfg.optimizer_scope == "run":
                 optim.load_state_dict(state["optimizer"])  # the run's one Adam carries over the stage change
-        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
+        collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
                               auto_register_policy_transforms=False)
         # The RNG is set after the collector is built, so construction cannot shift it.
         if mid_stage:

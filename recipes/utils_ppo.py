@@ -95,6 +95,32 @@ def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
     return actor_net, critic_net, actor, critic
 
 
+class _SampleActions(nn.Module):
+    """Logits, a sampled action and its log-probability: what `ProbabilisticActor` computes when sampling."""
+
+    def __init__(self, actor_net: nn.Module) -> None:
+        super().__init__()
+        self.actor_net = actor_net
+
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        logits = self.actor_net(observation)
+        dist = torch.distributions.Categorical(logits=logits, validate_args=False)
+        action = dist.sample()
+        return logits, action, dist.log_prob(action)
+
+
+def collection_policy(actor_net: nn.Module) -> TensorDictModule:
+    """The collector's policy: the actor's sampled actions with one plain module call per step.
+
+    The same arithmetic and the same `torch.multinomial` draw as the
+    `ProbabilisticActor` (so the same actions, bit for bit, tested), without its
+    per-call tensordict and distribution bookkeeping, which at 4 rooms a step is
+    most of a step's policy cost. The loss keeps the `ProbabilisticActor`.
+    """
+    return TensorDictModule(_SampleActions(actor_net), in_keys=["observation"],
+                            out_keys=["logits", "action", "action_log_prob"])
+
+
 def make_loss(actor: ProbabilisticActor, critic: ValueOperator, cfg) -> tuple[GAE | None, ClipPPOLoss]:
     """The advantage module (GAE, or None for Monte-Carlo returns) and TorchRL's clipped PPO loss.
 

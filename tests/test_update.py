@@ -13,7 +13,7 @@ from dataclasses import replace
 
 import pytest
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
@@ -278,3 +278,19 @@ def test_authors_learner_resumes_bit_exactly_across_a_stage_change(tmp_path):
         assert all(torch.equal(a[net][k], b[net][k]) for k in a[net])
     # one Adam for the run: its step count runs on over both stages (2 + 2 updates x 3 epochs)
     assert {int(s["step"]) for s in a["optimizer"]["state"].values()} == {12}
+
+
+def test_collection_policy_samples_what_the_probabilistic_actor_samples(artifact_batches):
+    from safenav_recipes.utils_ppo import collection_policy
+
+    cfg = TrainConfig()
+    actor_net, _, actor, _, _ = _learner(cfg)
+    obs = artifact_batches[0]["observation"][:, :20].reshape(-1, artifact_batches[0]["observation"].shape[-1])
+    outs = []
+    for policy in (actor, collection_policy(actor_net)):
+        torch.manual_seed(5)
+        with torch.no_grad():
+            td = policy(TensorDict({"observation": obs}, [obs.shape[0]]))
+        outs.append({k: td[k] for k in ("logits", "action", "action_log_prob")})
+    assert all(torch.equal(outs[0][k], outs[1][k]) for k in outs[0])
+    assert outs[0]["action"].unique().numel() > 1  # a real draw, not a constant
