@@ -129,7 +129,8 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     env = U.ResumableEnv("finalEnv", cfg.num_envs, preset=preset, seed=args.seed, shortest_paths=False)
     optim = U.make_optimizer(actor_net, critic_net, (), cfg)
     adv, loss_module = U.make_loss(actor, critic, cfg)
-    collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch,
+    policy = U.collection_policy(actor_net)
+    collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch,
                           total_frames=(batches + 1) * cfg.frames_per_batch, auto_register_policy_transforms=False)
     clock = _Clock()
     it = iter(collector)
@@ -140,7 +141,7 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
     clock.wrap(env, "_step", "collect: env _step (rest: TensorDict output)")
     clock.wrap(env, "_reset", "collect: env _reset (respawns)")
-    clock.wrap(actor, "forward", "collect: policy (actor MLP, Categorical sample)")
+    clock.wrap(policy, "forward", "collect: policy (actor MLP, Categorical sample)")
     clock.wrap(U, "mc_returns", "update: MC returns")
     if adv is not None:
         clock.wrap(adv, "forward", "update: GAE (critic on obs and next obs)")
