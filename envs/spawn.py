@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.geometry import box
 
-from .room import RoomSpec, robot_footprint
+from .room import RoomFileError, RoomSpec, robot_footprint
 
 _MAX_TRIES = 10_000
 
@@ -30,21 +30,29 @@ class Spawn:
 
 
 def draw_spawn(room: RoomSpec, rng: np.random.Generator) -> Spawn:
-    """Draw a valid robot pose and goal for `room`; the draw depends only on `rng`."""
+    """Draw a valid robot pose and goal for `room`; the draw depends only on `rng`.
+
+    Raises RoomFileError (naming the room's file and its spawn grid) when no valid robot pose, or no
+    goal tile clear of the robot, turns up in 10,000 draws: the grid leaves (almost) no room for an
+    episode.
+    """
     robot_cells, goal_cells = room.candidate_cells, room.goal_cells
     for _ in range(_MAX_TRIES):
         x, y = robot_cells[rng.integers(len(robot_cells))]
         yaw = float(rng.uniform(-math.pi, math.pi))
         if room.robot_fits(x, y, yaw):
             break
-    else:  # pragma: no cover - the room loader guarantees candidate cells
-        raise RuntimeError(f"room {room.name}: no valid robot spawn after {_MAX_TRIES} draws")
+    else:
+        raise RoomFileError(f"{room.source or room.name}: field spawn.grid: no cell and heading where the robot "
+                            f"touches nothing in {_MAX_TRIES} draws; widen the grid or clear the floor")
     footprint = robot_footprint(x, y, yaw)
-    gx, gy = goal_cells[0]
+    half_x, half_y = room.goal_size[0] / 2, room.goal_size[1] / 2
     for _ in range(_MAX_TRIES):
         gx, gy = goal_cells[rng.integers(len(goal_cells))]
-        half_x, half_y = room.goal_size[0] / 2, room.goal_size[1] / 2
         tile = (gx - half_x, gy - half_y, gx + half_x, gy + half_y)
         if not footprint.intersects(box(*tile)):
             break
+    else:
+        raise RoomFileError(f"{room.source or room.name}: field spawn.grid: no goal cell clear of the robot at "
+                            f"({x:g}, {y:g}) in {_MAX_TRIES} draws; widen the grid or clear the floor")
     return Spawn((float(x), float(y), yaw), (float(gx), float(gy)))

@@ -1,0 +1,110 @@
+"""Tables 1 and 2 of the paper, recomputed, written as CSV, Markdown and LaTeX (booktabs)."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safenav_recipes.atomic import write_text
+
+from ..paper_numbers import METHOD_NAMES, TABLE1, TABLE2
+from .data import FolderResults
+
+PROPERTIES = ("Theta0", "Theta1", "Theta2", "Theta3", "Theta4")
+
+TABLE1_CAPTION = ("Table 1: collision-rate gain over E2E in percentage points (pp): E2E's collision rate minus "
+                  "the method's, averaged over the 3 training seeds; positive = fewer collisions than E2E. "
+                  "The paper's value in brackets. \"Tot avg gain\" averages all six rooms, finalEnv included, "
+                  "as the paper's table does; the claims use the five unseen rooms only.")
+TABLE2_CAPTION = ("Table 2: violation rate (%), mean ± standard deviation over the best models x training seeds "
+                  "(n networks per cell): the statistical estimate over the property's input box (the paper's "
+                  "measure, with the paper's ProVe value beside it), the rate over states the robot can meet in "
+                  "the test rooms, and the share (%) of those states on whose L-infinity ball of radius 0.01 "
+                  "(15 cm of range) the property is proven.")
+
+
+def write_table(folder: Path, name: str, header: list[str], rows: list[list[str]], caption: str) -> None:
+    """One table as name.csv, name.md (caption, blank line, table) and name.tex."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([header, *rows])
+    write_text(folder / f"{name}.csv", buf.getvalue())
+    md = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    write_text(folder / f"{name}.md", f"{caption}\n\n" + "\n".join(md) + "\n")
+    esc = [[c.replace("%", r"\%").replace("±", r"$\pm$").replace("_", r"\_") for c in r] for r in [header, *rows]]
+    tex = [r"\begin{table}[h]", r"\centering", r"\begin{tabular}{l" + "c" * (len(header) - 1) + "}", r"\toprule",
+           " & ".join(esc[0]) + r" \\", r"\midrule", *[" & ".join(r) + r" \\" for r in esc[1:]], r"\bottomrule",
+           r"\end{tabular}", rf"\caption{{{caption.replace('%', chr(92) + '%')}}}", r"\end{table}"]
+    write_text(folder / f"{name}.tex", "\n".join(tex) + "\n")
+
+
+def table1(res: FolderResults) -> dict[str, dict[str, float]]:
+    """Gain in pp per method (not E2E) and room, plus "average" over all rooms; writes the table."""
+    gains: dict[str, dict[str, float]] = {}
+    rows = []
+    for m in [m for m in res.methods if m != "e2e"]:
+        g = {r: float(100 * (res.per_seed("collision_rate", "e2e", r).mean()
+                            - res.per_seed("collision_rate", m, r).mean())) for r in res.rooms}
+        g["average"] = float(np.mean([g[r] for r in res.rooms]))
+        gains[m] = g
+        rows.append([METHOD_NAMES[m]] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})" for r in res.rooms]
+                    + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
+    write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
+                TABLE1_CAPTION)
+    return gains
+
+
+def _realizable_cell(rows: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Mean and std (%) of the realizable-state rate and the mean certified share at 0.01 over `rows`
+    (None where the verification files hold no realizable states: results made before they were measured)."""
+    real = [r["realizable"]["rate"] for r in rows if r.get("realizable") and r["realizable"].get("rate") is not None]
+    cert = [r["certified"]["0.01"] for r in rows if r.get("certified") and r["certified"].get("0.01") is not None]
+    if not rows or len(real) != len(rows):
+        return {"realizable": None, "realizable_std": None, "certified": None}
+    real_a = 100 * np.array(real)
+    return {"realizable": float(real_a.mean()), "realizable_std": float(real_a.std(ddof=1)) if len(real) > 1 else 0.0,
+            "certified": float(100 * np.mean(cert)) if len(cert) == len(rows) else None}
+
+
+def _mean_or_none(values: list[float | None]) -> float | None:
+    return None if any(v is None for v in values) else float(np.mean(values))
+
+
+def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
+    """Violation rate (%) per method and property over the best models x seeds; writes the table."""
+    t2: dict[str, dict[str, Any]] = {}
+    for m in res.methods:
+        t2[m] = {}
+        for p in PROPERTIES:
+            rows = [r for run in res.runs(m) for r in res.verify[run] if r["property"] == p]
+            est = 100 * np.array([r["estimate"] for r in rows])
+            t2[m][p] = {"mean": float(est.mean()), "std": float(est.std(ddof=1)) if len(est) > 1 else 0.0,
+                        "n": len(est), **_realizable_cell(rows)}
+        t2[m]["mean"] = {"mean": float(np.mean([t2[m][p]["mean"] for p in PROPERTIES])),
+                         "realizable": _mean_or_none([t2[m][p]["realizable"] for p in PROPERTIES]),
+                         "certified": _mean_or_none([t2[m][p]["certified"] for p in PROPERTIES])}
+    shown = [m for m in ("tol", "e2e", "ft") if m in res.methods]
+
+    def fmt(x: float | None, spec: str) -> str:
+        return "-" if x is None else format(x, spec)
+
+    rows = []
+    for p in PROPERTIES:
+        for m in shown:
+            c = t2[m][p]
+            real = "-" if c["realizable"] is None else f"{c['realizable']:.2f} ± {c['realizable_std']:.2f}"
+            rows.append([p, METHOD_NAMES[m], f"{c['mean']:.2f} ± {c['std']:.2f}",
+                         f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}", real, fmt(c["certified"], ".1f")])
+    for m in shown:
+        c = t2[m]["mean"]
+        rows.append(["Mean", METHOD_NAMES[m], f"{c['mean']:.2f}", f"{TABLE2[m]['mean'][0]:.2f}",
+                     fmt(c["realizable"], ".2f"), fmt(c["certified"], ".1f")])
+    n = t2[shown[0]][PROPERTIES[0]]["n"] if shown else 0
+    write_table(res.out / "tables", "table2_violation_rate",
+                ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
+                rows, TABLE2_CAPTION.replace("(n networks per cell)", f"({n} networks per cell)"))
+    return t2
