@@ -44,7 +44,7 @@ from .train_logging import EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
     ResumableEnv,
     TrainingError,
-    make_buffer,
+    collection_policy,
     make_loss,
     make_models,
     make_optimizer,
@@ -55,9 +55,13 @@ N_BEST = 5
 logging.getLogger("torchrl").setLevel(logging.WARNING)  # its buffer-initialised INFO lines are noise here
 
 
+_HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
+"""Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
+
+
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
     """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum."""
-    d = {k: v for k, v in asdict(cfg).items() if k != "out"}
+    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in _HASH_NEUTRAL and _HASH_NEUTRAL[k] == v)}
     d["curriculum"] = curriculum.as_dict()
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
@@ -103,6 +107,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
     torch.manual_seed(cfg.seed)
     actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
                                                        preset.n_actions)
+    policy = collection_policy(actor_net)
     stats = EpisodeStats(cfg.num_envs)
     best: list[dict] = []
     step = 0
@@ -119,19 +124,20 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
     meta = {"preset": preset.name, "obs_size": preset.sensor.obs_size, "n_actions": preset.n_actions,
             "hidden": list(preset.hidden_layers), "method": curriculum.name, "seed": cfg.seed,
             "config_hash": chash}
-    buffer = make_buffer(cfg.frames_per_batch, cfg.minibatch)
     pbar = progress_bar(curriculum.total_steps, step, quiet)
     timing = {"collect_s": 0.0, "update_s": 0.0}
     t_run = time.perf_counter()
     steps_run = 0
     last = len(curriculum.stages) - 1
+    optim = None
 
     for i, (stage, (start, end)) in enumerate(zip(curriculum.stages, curriculum.stage_bounds(), strict=True)):
         if step >= end:
             continue
         env = ResumableEnv(stage.room, cfg.num_envs, preset=preset, seed=cfg.seed + 1_000_003 * i,
                            shortest_paths=False)
-        optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg)
+        optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg, freeze_critic=stage.freeze_critic,
+                               previous=optim)
         adv, loss_module = make_loss(actor, critic, cfg)
         mid_stage = step > start
         if mid_stage:
@@ -139,7 +145,9 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
             optim.load_state_dict(state["optimizer"])
         else:
             stats.new_stage(cfg.num_envs)
-        collector = Collector(env, actor, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
+            if state is not None and step == state["step"] and cfg.optimizer_scope == "run":
+                optim.load_state_dict(state["optimizer"])  # the run's one Adam carries over the stage change
+        collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
                               auto_register_policy_transforms=False)
         # The RNG is set after the collector is built, so construction cannot shift it.
         if mid_stage:
@@ -152,7 +160,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
             t1 = time.perf_counter()
             stats.update(data)
             try:
-                losses = ppo_update(data, adv, loss_module, optim, buffer, cfg)
+                losses = ppo_update(data, adv, loss_module, optim, cfg)
             except TrainingError as e:
                 collector.shutdown()
                 raise TrainingError(f"step {step}, stage {i} ({stage.room}): {e}") from None

@@ -14,6 +14,7 @@ import textwrap
 from dataclasses import dataclass, fields, replace
 
 from .curriculum import METHODS, PROFILES
+from .learners import LEARNERS, learner_overrides
 
 
 class ConfigError(ValueError):
@@ -42,8 +43,12 @@ class TrainConfig:
     """Critic learning rate (authors' code: 1e-3; the paper is silent)."""
     gamma: float = 0.99
     """Discount (paper)."""
+    learner: str = "artifact"
+    """Named learner the PPO settings start from (recipes/learners.py): "artifact" or "authors"."""
+    returns: str = "gae"
+    """Advantages: "gae" (GAE, normalised per minibatch) or "mc" (the authors': normalised Monte-Carlo returns)."""
     gae_lambda: float = 0.95
-    """GAE lambda (paper silent; the authors used Monte-Carlo returns, i.e. lambda = 1)."""
+    """GAE lambda (paper silent; the authors used Monte-Carlo returns, i.e. lambda = 1); unused with returns="mc"."""
     clip: float = 0.2
     """PPO clip epsilon (paper)."""
     epochs: int = 5
@@ -55,11 +60,13 @@ class TrainConfig:
     value_coef: float = 0.5
     """Critic loss weight (authors' code; separate networks, so it only scales the critic's step)."""
     max_grad_norm: float = 0.5
-    """Gradient-norm clip per update (common PPO default; the paper is silent)."""
+    """Gradient-norm clip per update (common PPO default; the paper is silent); 0 = no clipping."""
     reward_scale: float = 0.01
     """Rewards are multiplied by this for the learner only (value targets of order 1); the task is unchanged."""
     freeze_critic: bool = False
-    """Freeze the critic's layers too (False = actor only, as the authors' code)."""
+    """Freeze the critic's layers too (False = actor only); a stage's own freeze_critic overrides it."""
+    optimizer_scope: str = "stage"
+    """"stage": a fresh Adam per stage over the trainable parameters; "run": one Adam for the whole curriculum (the authors')."""
     checkpoint_every: int = 120_000
     """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
     threads: int = 1
@@ -124,6 +131,12 @@ class TrainConfig:
         if self.checkpoint_every % self.frames_per_batch:
             raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
                              f"frames_per_batch={self.frames_per_batch}")
+        for name, known in (("learner", tuple(LEARNERS)), ("returns", ("gae", "mc")),
+                            ("optimizer_scope", ("stage", "run"))):
+            if getattr(self, name) not in known:
+                raise ConfigError(f"{name} must be one of {list(known)}, got {getattr(self, name)!r}")
+        if not self.max_grad_norm >= 0:
+            raise ConfigError(f"max_grad_norm must be >= 0 (0 = no clipping), got {self.max_grad_norm}")
 
 
 # -- command line --------------------------------------------------------------
@@ -143,11 +156,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         if f.name in ("method", "seed", "profile", "preset", "out"):
             continue
         flag = "--" + f.name.replace("_", "-")
-        help_ = f"{docs.get(f.name, '')} (default {f.default})"
+        help_ = f"{docs.get(f.name, '')} (default {f.default}, or the --learner's setting)"
+        # default None: config_from_args tells a flag the user gave from the --learner's setting
         if f.type in ("bool", bool):
-            p.add_argument(flag, type=_bool, default=f.default, metavar="{true,false}", help=help_)
+            p.add_argument(flag, type=_bool, default=None, metavar="{true,false}", help=help_)
         else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=help_)
+            p.add_argument(flag, type=type(f.default), default=None, help=help_)
 
 
 def _field_docs(cls) -> dict[str, str]:
@@ -162,10 +176,14 @@ def _field_docs(cls) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if hasattr(args, f.name)}
+    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
     if getattr(args, "curriculum", None):
         kw["method"] = args.curriculum
-    return replace(TrainConfig(), **kw)
+    try:
+        base = learner_overrides(kw.get("learner", "artifact"))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return replace(TrainConfig(), **{**base, **kw})
 
 
 def _bool(s: str) -> bool:
