@@ -98,6 +98,10 @@ BAD_INPUT = [
     ("bench-evaluate-negative-seed", ["bench", "evaluate", "--seeds", "-1", "--episodes", "1"], 2,
      "evaluation seeds must be integers >= 0", []),
     ("bench-train-partial-batch", ["bench", "train", "--steps", "5"], 2, "not a multiple of frames_per_batch", []),
+    # compare
+    ("compare-missing-reference", ["compare", "{d}/nowhere", "{d}/nowhere2"], 2, "no such folder", []),
+    ("compare-not-a-results-folder", ["compare", "{d}/a-folder.png", "{d}/a-folder.png"], 2,
+     "not a results folder", []),
 ]
 
 
@@ -237,9 +241,10 @@ BAD_VALUES = {
     "seed": [-1, 1.5], "num_envs": [0, -3], "frames_per_batch": [0, -6000], "lr": [0.0, -1.0, math.nan, math.inf],
     "critic_lr": [0.0, math.nan], "gamma": [0.0, 1.5, math.nan], "gae_lambda": [-0.1, 1.01, math.nan],
     "clip": [0.0, math.inf], "epochs": [0, 2.0], "minibatch": [0], "entropy_coef": [-0.01, math.nan],
-    "value_coef": [-1.0, math.inf], "max_grad_norm": [0.0, math.nan], "reward_scale": [0.0, math.inf],
+    "value_coef": [-1.0, math.inf], "max_grad_norm": [-1.0, math.nan], "reward_scale": [0.0, math.inf],
     "checkpoint_every": [0, 1000], "threads": [0], "freeze_critic": [1, "yes"], "method": ["", "e3e"],
-    "profile": ["huge"], "preset": ["mine"], "out": [""],
+    "profile": ["huge"], "preset": ["mine"], "out": [""], "learner": ["mine"], "returns": ["td"],
+    "optimizer_scope": ["epoch"],
 }
 
 
