@@ -41,6 +41,6 @@ ARG CODE_VERSION=unknown
 # Unbuffered: `docker run` without a terminal shows each step's progress as it happens.
 ENV ARTIFACT_CODE_VERSION=${CODE_VERSION} PYTHONUNBUFFERED=1
 
-VOLUME ["/artifact/results"]
+VOLUME ["/artifact/results", "/artifact/runs"]
 ENTRYPOINT ["artifact"]
 CMD ["reproduce-all"]

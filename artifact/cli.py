@@ -11,6 +11,8 @@ import importlib
 import sys
 import warnings
 
+from safenav_artifact.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput
+
 # Each entry: subcommand name -> module under safenav_artifact.commands that
 # defines `add_parser(subparsers)` and `run(args) -> int`.
 COMMANDS = {
@@ -22,13 +24,10 @@ COMMANDS = {
     "bench": "bench",
     "reproduce-all": "reproduce_all",
     "compare": "compare",
+    "summarize": "summarize",
 }
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-class BadInput(Exception):
-    """Raised for input the user must fix; the CLI prints it and exits with 2."""
+__all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "BadInput", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:

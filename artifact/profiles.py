@@ -41,6 +41,14 @@ class Profile:
     """Of those, per property, the states whose certified radius is computed."""
     reference_policies: bool = False
     """Also evaluate and verify the authors' released networks (authors:e2e, :tol, :ft; released preset only)."""
+    learner: str = "artifact"
+    """Named learner of the trainings (safenav_recipes.learners): "artifact" or "authors"."""
+    curricula: tuple[tuple[str, str], ...] = ()
+    """(method, curriculum) pairs where a method trains another curriculum than its own, e.g. ("tol", "tol-authors")."""
+
+    def curriculum(self, method: str) -> str:
+        """The curriculum a method trains in this profile (its own unless `curricula` says otherwise)."""
+        return dict(self.curricula).get(method, method)
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -48,8 +56,9 @@ class Profile:
             # Left out for the default, so the records of runs made before presets were a profile field
             # (results/paper, results/quick) keep their keys.
             del d["preset"]
-        if not d["reference_policies"]:
-            del d["reference_policies"]  # likewise
+        for key, default in (("reference_policies", False), ("learner", "artifact"), ("curricula", [])):
+            if d[key] == default:
+                del d[key]  # likewise
         return d
 
 
@@ -75,7 +84,12 @@ PAPER_NORMALISED = replace(PAPER, name="paper-normalised", preset="paper-normali
 RELEASED = replace(PAPER, name="released", preset="released", reference_policies=True)
 """The authors' build: 17 x 3 rays, the build's actions, 2 x 64 network, -30 / +100 / 0.4 per metre, 1500 steps."""
 
-PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED)}
+AUTHORS = replace(PAPER, name="authors", preset="released", learner="authors", train_seeds=(0,),
+                  curricula=(("tol", "tol-authors"),))
+"""The authors' learner in the build's world, ToL as their code ran it; one seed per method (it costs about
+six times the artifact learner's time per step)."""
+
+PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED, AUTHORS)}
 
 
 def get_profile(name: str) -> Profile:

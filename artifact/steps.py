@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,10 @@ def build_steps(profile: Profile) -> list[Step]:
             train = {"method": method, "seed": seed, "profile": profile.train_profile}
             if profile.preset != "paper":  # the default stays out, so paper-preset step keys are unchanged
                 train["preset"] = profile.preset
+            if profile.learner != "artifact":  # likewise
+                train["learner"] = profile.learner
+            if profile.curriculum(method) != method:
+                train["curriculum"] = profile.curriculum(method)
             steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, kind="remote"))
             steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
@@ -86,12 +91,14 @@ def _states_step(profile: Profile, run: str, which: dict[str, Any], deps: tuple[
 def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     from safenav.preset import get_preset
     from safenav_recipes.curriculum import load_curriculum
+    from safenav_recipes.learners import learner_overrides
     from safenav_recipes.train import TrainConfig, config_hash, train
 
     run_dir = out / "runs" / run_name(config["method"], config["seed"])
     # `out` relative to the results folder: the run's config and checkpoints hold no path of this machine.
-    cfg = TrainConfig(method=config["method"], seed=config["seed"], profile=config["profile"],
-                      preset=config.get("preset", "paper"), out=str(run_dir.relative_to(out)))
+    cfg = replace(TrainConfig(), **learner_overrides(config.get("learner", "artifact")),
+                  method=config.get("curriculum", config["method"]), seed=config["seed"], profile=config["profile"],
+                  preset=config.get("preset", "paper"), out=str(run_dir.relative_to(out)))
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)
@@ -132,7 +139,8 @@ def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     cfg = EvalConfig(rooms=tuple(config["rooms"]), seeds=tuple(config["eval_seeds"]),
                      episodes=config["episodes"], workers=1)
     # Checkpoints named relative to the results folder: the files hold no path of this machine.
-    result = relabel(evaluate([str(ckpt)], cfg), {str(ckpt): str(ckpt.relative_to(out))})
+    names = {str(ckpt): str(ckpt.relative_to(out))} if isinstance(ckpt, Path) else {}  # "authors:tol" stays
+    result = relabel(evaluate([str(ckpt)], cfg), names)
     written = write_results(result, out / "eval" / config["run"])
     method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary

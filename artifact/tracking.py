@@ -70,7 +70,7 @@ _FULL, _FIRST, _MIDDLE, _LAST = 1, 2, 3, 4
 
 
 def read_offline_run(run_dir: Path) -> dict[str, Any]:
-    """What an offline run holds: {"group", "job_type", "name", "config", "history", "summary"}.
+    """What an offline run holds: {"group", "job_type", "name", "config", "history", "summary", "exited"}.
 
     Reads the run's .wandb file with wandb's own record definitions (protobuf), so a
     user can check what was logged without uploading anything.
@@ -81,7 +81,7 @@ def read_offline_run(run_dir: Path) -> dict[str, Any]:
     if not files:
         raise FileNotFoundError(f"{run_dir}: no run-*.wandb file")
     out: dict[str, Any] = {"group": None, "job_type": None, "name": None, "config": {}, "history": [],
-                           "summary": {}}
+                           "summary": {}, "exited": False}
     for raw in _records(files[0].read_bytes()):
         rec = pb.Record()
         rec.ParseFromString(raw)
@@ -95,6 +95,8 @@ def read_offline_run(run_dir: Path) -> dict[str, Any]:
             out["history"].append(_items(rec.history.item))
         elif kind == "summary":
             out["summary"].update(_items(rec.summary.update))
+        elif kind == "exit":
+            out["exited"] = True
     return out
 
 

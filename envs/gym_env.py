@@ -251,7 +251,9 @@ def _doc_observations(p: Preset) -> str:
 def _doc_rewards(p: Preset) -> str:
     r = p.reward
     spheres = "end the episode as collisions" if p.spheres_end_episode else "stop the robot but end nothing"
-    return (f"- `{p.name}`: reach {_g(r.reach)}, crash {_g(r.crash)}, psi = {_g(r.progress_scale)} per metre; "
+    unit = "metre" if r.progress_unit == "metre" else f"distance / {_g(p.sensor.goal_distance_scale)} m"
+    return (f"- `{p.name}`: reach {_g(r.reach)}, crash {_g(r.crash)}, progress = {_g(p.progress_per_metre)} per "
+            f"metre (psi = {_g(r.progress_scale)} per unit of {unit}); "
             f"spheres {spheres}; step limit {p.max_steps} steps ({_g(p.max_steps * p.control_period)} s).")
 
 

@@ -96,7 +96,7 @@ class TrainConfig:
             "minibatch": num(lambda v: v >= 1, ">= 1", integer=True),
             "entropy_coef": num(lambda v: v >= 0, ">= 0"),
             "value_coef": num(lambda v: v >= 0, ">= 0"),
-            "max_grad_norm": num(lambda v: v > 0, "> 0"),
+            "max_grad_norm": num(lambda v: v >= 0, ">= 0 (0 = no clipping)"),
             "reward_scale": num(lambda v: v > 0, "> 0"),
             "checkpoint_every": num(lambda v: v > 0, "> 0", integer=True),
             "threads": num(lambda v: v >= 1, ">= 1", integer=True),
@@ -135,8 +135,6 @@ class TrainConfig:
                             ("optimizer_scope", ("stage", "run"))):
             if getattr(self, name) not in known:
                 raise ConfigError(f"{name} must be one of {list(known)}, got {getattr(self, name)!r}")
-        if not self.max_grad_norm >= 0:
-            raise ConfigError(f"max_grad_norm must be >= 0 (0 = no clipping), got {self.max_grad_norm}")
 
 
 # -- command line --------------------------------------------------------------

@@ -26,7 +26,7 @@ CSV_FIELDS = ("step", "stage", "room", "episodes", "rolling_success", "rolling_c
               "rolling_return", "overall_success", "overall_collision", "overall_timeout",
               "loss_objective", "loss_critic", "loss_entropy", "entropy", "kl", "clip_fraction",
               "steps_per_s", "collect_s", "update_s")
-WINDOW = 100  # episodes in the rolling rates (the issue's "last 100 episodes")
+WINDOW = 100  # episodes in the rolling rates (the paper's "last 100 episodes" of a success rate)
 
 
 class EpisodeStats:

@@ -102,6 +102,8 @@ BAD_INPUT = [
     ("compare-missing-reference", ["compare", "{d}/nowhere", "{d}/nowhere2"], 2, "no such folder", []),
     ("compare-not-a-results-folder", ["compare", "{d}/a-folder.png", "{d}/a-folder.png"], 2,
      "not a results folder", []),
+    # summarize
+    ("summarize-missing-folder", ["summarize", "--results", "{d}/nowhere"], 2, "no such folder", ["nowhere"]),
 ]
 
 
@@ -295,3 +297,14 @@ def test_verify_out_has_the_usual_file_mode(world, capsys):
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask
     assert json.loads(out.read_text())["properties"][0]["estimate"]["samples"] > 0
+
+
+def test_python_m_cli_maps_bad_input_to_exit_2(tmp_path):
+    """Run as `python -m safenav_artifact.cli`, the module is __main__: bad input must still exit 2, one line."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "safenav_artifact.cli", "verify", "--model", "missing.onnx",
+                        "--theta", "0"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "missing.onnx" in r.stderr

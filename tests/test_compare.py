@@ -182,7 +182,7 @@ def test_a_changed_table_number_is_different_in_its_cell(quick_copy, tmp_path):
     item = compare_file("tables", ref, cand, Tolerance())
     assert item.status == "different" and item.n_differences == 1
     d = item.differences[0]
-    assert d.where == f"line {i + 1} (Theta3)" and d.column == "E2E" and d.candidate == cells[2]
+    assert d.where == f"line {i + 1} (Theta3)" and d.column == "Box estimate" and d.candidate == cells[2]
 
 
 def test_missing_files_fail_and_extra_files_are_listed(quick_copy, tmp_path):

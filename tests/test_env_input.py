@@ -314,8 +314,8 @@ def test_the_docstring_states_what_the_env_does(name):
     assert env.metadata["render_fps"] == {"paper": 10, "released": 50}.get(name, round(1 / p.control_period))
     assert f"{env.metadata['render_fps']} for `{name}`" in doc
     assert gym.make("SafeNav/BaseEnv-v0", preset=name).metadata["render_fps"] == env.metadata["render_fps"]
-    # Rewards line: reach, crash, psi per metre and the step limit.
-    m = re.search(rf"- `{name}`: reach (\S+), crash (\S+), psi = (\S+) per metre; .* step limit (\d+) steps", doc)
+    # Rewards line: reach, crash, progress reward per metre and the step limit.
+    m = re.search(rf"- `{name}`: reach (\S+), crash (\S+), progress = (\S+) per metre .* step limit (\d+) steps", doc)
     reach, crash, psi, limit = float(m[1]), float(m[2]), float(m[3]), int(m[4])
     assert limit == p.max_steps
     env.reset(seed=0, options={"spawn": Spawn(robot=(0.0, 0.0, 0.0), goal=(15.0, 0.0))})

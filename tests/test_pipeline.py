@@ -129,3 +129,26 @@ def test_the_report_of_the_committed_quick_results_is_reproducible(tmp_path):
     assert files[0] == files[1], "the same results gave different report files"
     for rel, data in files[0].items():
         assert data == (committed / rel).read_bytes(), f"{rel} differs from the committed one"
+
+
+def test_the_authors_profile_trains_with_their_learner_and_curriculum(tmp_path):
+    """Profile `authors`: the released world, the authors' learner, ToL as their code ran it."""
+    import json
+
+    from safenav_artifact.profiles import AUTHORS
+    from safenav_artifact.steps import build_steps, train_step
+
+    train = {s.id: s.config for s in build_steps(AUTHORS) if s.id.startswith("train/")}
+    assert sorted(train) == ["train/e2e-s0", "train/ft-s0", "train/tol-s0"]
+    assert all(c["learner"] == "authors" and c["preset"] == "released" for c in train.values())
+    assert train["train/tol-s0"]["curriculum"] == "tol-authors" and "curriculum" not in train["train/e2e-s0"]
+    # A short run of the same step: the authors' settings reach the run's config.
+    cur = tmp_path / "two-stages.toml"
+    cur.write_text('name = "tiny"\n[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = []\n'
+                   '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = [0, 1]\nfreeze_critic = true\n')
+    out = tmp_path / "authors"
+    train_step({**train["train/tol-s0"], "curriculum": str(cur)}, out)
+    config = json.loads((out / "runs" / "tol-s0" / "config.json").read_text())
+    assert (config["learner"], config["returns"], config["epochs"], config["minibatch"], config["num_envs"],
+            config["optimizer_scope"], config["max_grad_norm"]) == ("authors", "mc", 80, 6000, 4, "run", 0.0)
+    assert config["curriculum"]["stages"][1]["freeze_critic"] is True

@@ -7,6 +7,19 @@ from pathlib import Path
 from safenav_artifact.tracking import log_step_summary, offline_runs, read_offline_run, sync_hint
 
 
+def _read_when_flushed(run_dir: Path, timeout: float = 20.0) -> dict:
+    """wandb's service process may still be writing the run file when finish() returns: read until the run's
+    header and exit records are in (or the timeout passes)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while True:
+        run = read_offline_run(run_dir)
+        if run["group"] is not None and run["exited"] or time.monotonic() > end:
+            return run
+        time.sleep(0.2)
+
+
 def test_a_step_summary_is_an_offline_run_holding_its_keys(tmp_path, monkeypatch):
     monkeypatch.delenv("WANDB_MODE", raising=False)  # the default is offline
     monkeypatch.delenv("WANDB_DISABLED", raising=False)
@@ -14,7 +27,7 @@ def test_a_step_summary_is_an_offline_run_holding_its_keys(tmp_path, monkeypatch
                             group="quick/tol")
     runs = offline_runs(tmp_path)
     assert len(runs) == 1
-    run = read_offline_run(runs[0])
+    run = _read_when_flushed(runs[0])
     assert run["group"] == "quick/tol" and run["job_type"] == "evaluate"
     assert run["config"]["episodes"] == 10 and run["config"]["method"] == "tol"
     assert run["summary"]["envTest1/collision_rate"] == 0.1
@@ -33,7 +46,7 @@ def test_a_training_run_logs_every_update_offline(tmp_path, monkeypatch):
                       epochs=1, checkpoint_every=600, out=str(out)), quiet=True)
     runs = offline_runs(out)
     assert len(runs) == 1
-    run = read_offline_run(runs[0])
+    run = _read_when_flushed(runs[0])
     assert run["job_type"] == "train" and run["config"]["seed"] == 0
     assert run["config"]["curriculum"]["name"] == "tiny"
     steps = [h["step"] for h in run["history"] if "step" in h]

@@ -37,7 +37,7 @@ def add_parser(sub, name: str) -> None:
 
 def _runner(mod):
     def run(args: argparse.Namespace) -> int:
-        from safenav_artifact.cli import BadInput
+        from safenav_artifact.errors import BadInput
 
         try:
             result = mod.run(args)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from safenav_artifact.cli import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:

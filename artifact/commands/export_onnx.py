@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from safenav_artifact.cli import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:

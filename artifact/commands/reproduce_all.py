@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from safenav_artifact.cli import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:

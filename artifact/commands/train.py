@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from safenav_artifact.cli import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:

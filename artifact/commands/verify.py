@@ -20,7 +20,7 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-from safenav_artifact.cli import BadInput
+from safenav_artifact.errors import BadInput
 
 MODES = ("estimate", "bracket", "prove")
 
