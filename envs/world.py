@@ -7,6 +7,7 @@ batched TorchRL env are thin views of it. Everything is numpy, one row per slot.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from .shortest_path import ShortestPaths
 from .spawn import Spawn, draw_spawn
 
 OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
+STATE_ARRAYS = ("pose", "goal", "start", "steps", "path_length", "shortest_path", "goal_distance", "outcome",
+                "needs_reset", "parked", "obs")
+"""The per-slot arrays of `NavWorld.state_dict()`: every array that changes during an episode."""
 
 
 @dataclass
@@ -117,6 +121,50 @@ class NavWorld:
             slot.robot.set_qvel(np.zeros(3, np.float32))
         self.parked[slots] = True
         self.outcome[slots] = OUTCOME_NONE
+
+    # -- state ----------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides the world's future, as CPU tensors (one row per slot).
+
+        The per-slot arrays (`STATE_ARRAYS`, same dtypes) and each robot's joint state as PhysX
+        holds it (float32): "qpos", "qvel" and "drive" (joint velocity targets), all (N, 3).
+        PhysX also integrates link poses and velocities step by step; they drift from what the
+        joint state gives by rounding (~1e-7) and cannot be set, so `load_state_dict` rebuilds them
+        from the joint state: a world that must continue exactly like one restored from this state
+        (a training run at a checkpoint) loads its own state back too.
+        """
+        import torch  # here only: the Gymnasium view of the world needs no torch
+
+        joints = [(s.robot.get_qpos(), s.robot.get_qvel(),
+                   [np.ravel(j.get_drive_velocity_target())[0] for j in s.joints]) for s in self.scene.slots]
+        state = {k: torch.from_numpy(np.array(getattr(self, k))) for k in STATE_ARRAYS}
+        for i, key in enumerate(("qpos", "qvel", "drive")):
+            state[key] = torch.from_numpy(np.array([j[i] for j in joints], np.float32).reshape(self.n, -1))
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put back a `state_dict()` (tensors or arrays); the slots' rooms must be the same."""
+        want = {k: getattr(self, k) for k in STATE_ARRAYS}
+        want.update({k: np.zeros((self.n, len(self.scene.slots[0].joints)), np.float32)
+                     for k in ("qpos", "qvel", "drive")})
+        missing = sorted(set(want) - set(state))
+        if missing:
+            raise ValueError(f"world state lacks {missing}")
+        arrays = {}
+        for k, ref in want.items():
+            v = state[k]
+            v = np.array(v.numpy() if hasattr(v, "numpy") else v, dtype=ref.dtype)
+            if v.shape != ref.shape:
+                raise ValueError(f"world state {k!r} has shape {v.shape}, this world needs {ref.shape}")
+            arrays[k] = v
+        for k in STATE_ARRAYS:
+            setattr(self, k, arrays[k])
+        for k, slot in enumerate(self.scene.slots):
+            slot.robot.set_qpos(arrays["qpos"][k])
+            slot.robot.set_qvel(arrays["qvel"][k])
+            for j, t in zip(slot.joints, arrays["drive"][k].tolist(), strict=True):
+                j.set_drive_velocity_target(t)
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Apply one action per slot for one control period (parked slots: any action, ignored)."""

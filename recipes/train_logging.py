@@ -67,12 +67,21 @@ class EpisodeStats:
         }
 
     def state_dict(self) -> dict:
-        return {"running": self.running.copy(), "window": list(self.window), "totals": self.totals.copy()}
+        """Tensors and plain data (checkpoints hold nothing else): the window as (outcome, return) pairs, oldest first."""
+        import torch
+
+        return {"running": torch.from_numpy(self.running.copy()), "window": [(int(o), float(r)) for o, r in self.window],
+                "totals": torch.from_numpy(self.totals.copy())}
 
     def load_state_dict(self, s: dict) -> None:
-        self.running = np.array(s["running"], np.float64)
-        self.window = deque(s["window"], maxlen=WINDOW)
-        self.totals = np.array(s["totals"], np.int64)
+        """Put back a `state_dict()` (its arrays as tensors, or as numpy arrays in older checkpoints)."""
+        self.running = np.array(_numpy(s["running"]), np.float64)
+        self.window = deque([(int(o), float(r)) for o, r in s["window"]], maxlen=WINDOW)
+        self.totals = np.array(_numpy(s["totals"]), np.int64)
+
+
+def _numpy(x: Any) -> np.ndarray:
+    return x.numpy() if hasattr(x, "numpy") else np.asarray(x)
 
 
 class RunLog:

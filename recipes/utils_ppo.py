@@ -35,10 +35,6 @@ class TrainingError(RuntimeError):
 
 # -- environment -------------------------------------------------------------
 
-_WORLD_ARRAYS = ("pose", "goal", "start", "steps", "path_length", "shortest_path",
-                 "goal_distance", "outcome", "needs_reset")
-
-
 class ResumableEnv(SafeNavBatchEnv):
     """`SafeNavBatchEnv` whose in-flight episodes can be saved and put back bit for bit.
 
@@ -50,16 +46,17 @@ class ResumableEnv(SafeNavBatchEnv):
     _pending: dict | None = None
 
     def episode_state(self) -> dict:
-        """Everything that decides the future of the running episodes, as plain arrays."""
-        w = self.world
-        robots = []
-        for slot in w.scene.slots:
-            robots.append({
-                "qpos": np.array(slot.robot.get_qpos()), "qvel": np.array(slot.robot.get_qvel()),
-                "drive": np.array([np.ravel(j.get_drive_velocity_target())[0] for j in slot.joints], np.float64),
-            })
-        return {"arrays": {k: np.copy(getattr(w, k)) for k in _WORLD_ARRAYS}, "robots": robots,
-                "rng": self.rng_state()}
+        """Everything that decides the future of the running episodes, as tensors and plain data.
+
+        {"world": `NavWorld.state_dict()`, "rng": the spawn generators' states}. Taking it also
+        loads it back into the live world: PhysX's integrated link poses drift from what the joint
+        state gives by rounding and cannot be saved, so a resumed run starts from the joint state
+        alone, and the run that goes on must do the same to stay bit-identical with it (without
+        this, about one checkpoint in four put a moving robot ~1e-7 m elsewhere after one step).
+        """
+        state = {"world": self.world.state_dict(), "rng": self.rng_state()}
+        self.world.load_state_dict(state["world"])
+        return state
 
     def restore_on_next_reset(self, state: dict) -> None:
         self._pending = state
@@ -70,17 +67,29 @@ class ResumableEnv(SafeNavBatchEnv):
             return super()._reset(tensordict, **kwargs)
         state, self._pending = self._pending, None
         w = self.world
-        if len(state["robots"]) != w.n:
-            raise TrainingError(f"checkpoint holds {len(state['robots'])} env slots, this run has {w.n}")
-        for k, v in state["arrays"].items():
-            setattr(w, k, np.copy(v))
-        for slot, r in zip(w.scene.slots, state["robots"], strict=True):
-            slot.robot.set_qpos(r["qpos"].astype(np.float32))
-            slot.robot.set_qvel(r["qvel"].astype(np.float32))
-            for j, t in zip(slot.joints, r["drive"], strict=True):
-                j.set_drive_velocity_target(float(t))
+        legacy = "world" not in state  # written before the world had its own state_dict
+        world = _legacy_world_state(state, w) if legacy else state["world"]
+        n_saved = len(world["pose"]) if "pose" in world else None
+        if n_saved != w.n:
+            raise TrainingError(f"checkpoint holds {n_saved} env slots, this run has {w.n}")
+        try:
+            w.load_state_dict(world)
+        except ValueError as e:
+            raise TrainingError(f"checkpoint episodes do not fit this run: {e}") from None
+        if legacy:
+            w.observe()  # those files hold no observations; every slot was mid-episode, so rescan all
         self.set_rng_state(state["rng"])
-        return self._output(w.observe(), reward=None)
+        return self._output(w.obs, reward=None)
+
+
+def _legacy_world_state(state: dict, world) -> dict:
+    """The world state of an older checkpoint: {"arrays": {...}, "robots": [{"qpos", "qvel", "drive"}]}."""
+    out = {k: np.asarray(v) for k, v in state["arrays"].items()}
+    out.setdefault("parked", np.zeros(len(state["robots"]), bool))  # training never parks
+    out.setdefault("obs", np.zeros((len(state["robots"]), world.obs.shape[1]), np.float32))  # rescanned
+    for key in ("qpos", "qvel", "drive"):
+        out[key] = np.array([r[key] for r in state["robots"]], np.float32)  # drive: float32 values as float64
+    return out
 
 
 # -- models ------------------------------------------------------------------

@@ -190,7 +190,7 @@ def test_nan_loss_stops_and_keeps_checkpoints(tmp_path):
     cfg = TrainConfig(method=cur, out=str(tmp_path / "r"), **TINY)
     train(cfg, quiet=True, stop_after=600)
     last = tmp_path / "r" / "checkpoints" / "last.pt"
-    data = torch.load(last, weights_only=False)
+    data = torch.load(last, weights_only=True)  # a new checkpoint needs no allowlist
     data["critic"]["0.weight"][0, 0] = float("nan")  # a diverged critic: its loss is NaN
     torch.save(data, last)
     before = last.read_bytes()
