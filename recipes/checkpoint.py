@@ -23,10 +23,10 @@ tensor identical to what they held.
 
 from __future__ import annotations
 
-import pickle
 import re
 import zipfile
 from pathlib import Path
+from pickle import UnpicklingError  # the error class only: nothing here unpickles
 from typing import Any
 
 import numpy as np
@@ -97,7 +97,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         with torch.serialization.safe_globals(LEGACY_NUMPY_GLOBALS):
             data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
+    except UnpicklingError as e:
         raise CheckpointError(f"{path}: refused: {_refused_what(str(e))}; a {CHECKPOINT_FORMAT} file holds "
                               "only tensors and plain data, and loading never runs code from a file") from None
     except Exception as e:  # torch raises many kinds on a damaged file

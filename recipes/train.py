@@ -257,7 +257,11 @@ def _resume_state(path: Path, cfg: TrainConfig, chash: str) -> dict | None:
     for key in ("config", "step", "optimizer", "episodes", "torch_rng"):
         if key not in state:
             raise CheckpointError(f"{path}: not a resumable training checkpoint (no {key!r})")
-    saved = state["config"]
+    rng, saved = state["torch_rng"], state["config"]
+    if not (isinstance(rng, torch.Tensor) and rng.dtype == torch.uint8) or not isinstance(saved, dict) \
+            or not isinstance(state["step"], int) or not isinstance(state["episodes"], dict):
+        raise CheckpointError(f"{path}: not a resumable training checkpoint (torch_rng, config, step or "
+                              "episodes of the wrong type)")
     if saved.get("config_hash") != chash:
         now = asdict(cfg)
         diff = sorted(k for k in now if k != "out" and saved.get(k) != now[k])
