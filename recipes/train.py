@@ -188,7 +188,10 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
         adv, loss_module = make_loss(actor, critic, cfg)
         mid_stage = step > start
         if mid_stage:
-            env.restore_on_next_reset(state["episodes"])
+            try:
+                env.restore_on_next_reset(state["episodes"])
+            except TrainingError as e:
+                raise CheckpointError(f"{ckpt_dir / 'last.pt'}: {e}") from None
             optim.load_state_dict(state["optimizer"])
         else:
             stats.new_stage(cfg.num_envs)

@@ -39,11 +39,11 @@ class ResumableEnv(SafeNavBatchEnv):
     """`SafeNavBatchEnv` whose in-flight episodes can be saved and put back bit for bit.
 
     The collector resets all slots once when it starts; after `restore_on_next_reset`
-    that first full reset puts the saved episodes back instead of drawing new ones,
-    so a resumed run continues the very episodes the interrupted one was in.
+    that first full reset keeps the saved episodes instead of drawing new ones, so a
+    resumed run continues the very episodes the interrupted one was in.
     """
 
-    _pending: dict | None = None
+    _pending = False  # a restored state waits for the collector's first full reset
 
     def episode_state(self) -> dict:
         """Everything that decides the future of the running episodes, as tensors and plain data.
@@ -59,27 +59,30 @@ class ResumableEnv(SafeNavBatchEnv):
         return state
 
     def restore_on_next_reset(self, state: dict) -> None:
-        self._pending = state
+        """Put the `episode_state()` of a checkpoint into this env; the collector's first full reset keeps it.
+
+        Checked and applied now, so a state that does not fit raises TrainingError before any collection.
+        """
+        w = self.world
+        try:
+            legacy = "world" not in state  # written before the world had its own state_dict
+            world = _legacy_world_state(state, w) if legacy else state["world"]
+            if len(world["pose"]) != w.n or len(state["rng"]) != w.n:
+                raise ValueError(f"it holds {len(world['pose'])} env slots, this run has {w.n}")
+            w.load_state_dict(world)
+            if legacy:
+                w.observe()  # those files hold no observations; every slot was mid-episode, so rescan all
+            self.set_rng_state(state["rng"])
+        except (KeyError, IndexError, TypeError, ValueError) as e:
+            raise TrainingError(f"checkpoint episodes do not fit this run: {type(e).__name__}: {e}") from None
+        self._pending = True
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        if self._pending is None or (mask is not None and not bool(mask.all())):
+        if not self._pending or (mask is not None and not bool(mask.all())):
             return super()._reset(tensordict, **kwargs)
-        state, self._pending = self._pending, None
-        w = self.world
-        legacy = "world" not in state  # written before the world had its own state_dict
-        world = _legacy_world_state(state, w) if legacy else state["world"]
-        n_saved = len(world["pose"]) if "pose" in world else None
-        if n_saved != w.n:
-            raise TrainingError(f"checkpoint holds {n_saved} env slots, this run has {w.n}")
-        try:
-            w.load_state_dict(world)
-        except ValueError as e:
-            raise TrainingError(f"checkpoint episodes do not fit this run: {e}") from None
-        if legacy:
-            w.observe()  # those files hold no observations; every slot was mid-episode, so rescan all
-        self.set_rng_state(state["rng"])
-        return self._output(w.obs, reward=None)
+        self._pending = False
+        return self._output(self.world.obs, reward=None)
 
 
 def _legacy_world_state(state: dict, world) -> dict:

@@ -22,7 +22,7 @@ os.environ["WANDB_MODE"] = "disabled"
 from safenav.preset import get_preset  # noqa: E402
 from safenav.room import get_room  # noqa: E402
 from safenav.world import STATE_ARRAYS, NavWorld  # noqa: E402
-from safenav_recipes.checkpoint import load_checkpoint  # noqa: E402
+from safenav_recipes.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
 from safenav_recipes.train import TrainConfig, train  # noqa: E402
 
 # The quick ToL run (stages of 12k, 18k and 30k steps) with a checkpoint after every 6000-step batch:
@@ -191,6 +191,18 @@ def test_older_checkpoint_resumes_like_a_new_one(tmp_path):
     cfg = TrainConfig(method=str(cur), profile="paper", num_envs=20, frames_per_batch=600, minibatch=300,
                       epochs=1, checkpoint_every=600, out=str(tmp_path / "new"))
     train(cfg, quiet=True, stop_after=600)
+    # Plain data that loads safely but does not fit: refused before any step, naming the file.
+    last = tmp_path / "new" / "checkpoints" / "last.pt"
+    good = torch.load(last, weights_only=True)
+    bad_world = {**good, "episodes": {**good["episodes"], "world": {
+        **good["episodes"]["world"], "pose": good["episodes"]["world"]["pose"][:5]}}}
+    for bad, match in ((bad_world, "episodes do not fit this run.*5 env slots, this run has 20"),
+                       ({**good, "torch_rng": "seed"}, "wrong type")):
+        shutil.copytree(tmp_path / "new", tmp_path / "bad", dirs_exist_ok=True)
+        with open(tmp_path / "bad" / "checkpoints" / "last.pt", "wb") as f:
+            torch.save(bad, f)
+        with pytest.raises(CheckpointError, match=f"last.pt: .*{match}"):
+            train(replace(cfg, out=str(tmp_path / "bad")), quiet=True, resume=True)
     shutil.copytree(tmp_path / "new", tmp_path / "old")
     _as_legacy(tmp_path / "old" / "checkpoints" / "last.pt")
     with pytest.raises(Exception, match="Unsupported global"):  # the old layout really holds numpy
