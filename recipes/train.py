@@ -230,7 +230,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
                 best = _keep_best(ckpt_dir, best, step, rates["rolling_success"], nets)
             if step % cfg.checkpoint_every == 0 or step == end:
                 extra = {"optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                         "episodes": env.episode_state(), "stats": stats.state_dict(), "best": best,
+                         "episodes": env.episode_state(with_actions=step != end), "stats": stats.state_dict(), "best": best,
                          "step": step, "stage_index": i, "config": run_info}
                 if step == end:
                     save_checkpoint(ckpt_dir / f"stage-{i}-{Path(stage.room).stem}.pt", **nets, **extra)

@@ -41,27 +41,52 @@ class ResumableEnv(SafeNavBatchEnv):
     The collector resets all slots once when it starts; after `restore_on_next_reset`
     that first full reset keeps the saved episodes instead of drawing new ones, so a
     resumed run continues the very episodes the interrupted one was in.
+
+    PhysX integrates each robot's link poses step by step; they drift from what the joint
+    state gives by rounding (~1e-7), and neither `NavWorld.state_dict()` nor PhysX's own
+    packed state (`PhysxCpuSystem.pack()`: root pose and velocity, qpos, qvel, drive targets)
+    holds them, nor can they be set. So the env logs every action of the stage, and a resume
+    rebuilds the world by replaying them from the stage's first reset: the same calls on the
+    same fresh world give the same PhysX state, drift included. The run that goes on is not
+    touched at a checkpoint. The replayed world is compared with the saved state, key by key.
     """
 
     _pending = False  # a restored state waits for the collector's first full reset
 
-    def episode_state(self) -> dict:
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        if self.preset.n_actions > 256:
+            raise TrainingError(f"{self.preset.n_actions} actions do not fit the uint8 action log")
+        # Every action since the stage's first reset, one (N,) uint8 row a step; None once the log
+        # cannot be complete (resumed from a file without one).
+        self._actions: list[np.ndarray] | None = []
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        out = super()._step(tensordict)
+        if self._actions is not None:
+            self._actions.append(tensordict.get("action").numpy().astype(np.uint8))  # < 256 actions (checked)
+        return out
+
+    def episode_state(self, *, with_actions: bool = True) -> dict:
         """Everything that decides the future of the running episodes, as tensors and plain data.
 
-        {"world": `NavWorld.state_dict()`, "rng": the spawn generators' states}. Taking it also
-        loads it back into the live world: PhysX's integrated link poses drift from what the joint
-        state gives by rounding and cannot be saved, so a resumed run starts from the joint state
-        alone, and the run that goes on must do the same to stay bit-identical with it (without
-        this, about one checkpoint in four put a moving robot ~1e-7 m elsewhere after one step).
+        {"world": `NavWorld.state_dict()`, "rng": the spawn generators' states, "actions": every
+        action since the stage's first reset, uint8 (steps, N); empty with `with_actions=False`,
+        for a checkpoint no run resumes into the middle of (a stage's end), or when this env was
+        resumed from a file without a log}.
         """
-        state = {"world": self.world.state_dict(), "rng": self.rng_state()}
-        self.world.load_state_dict(state["world"])
-        return state
+        n = self.world.n
+        log = self._actions if with_actions else None
+        actions = np.stack(log) if log else np.zeros((0, n), np.uint8)
+        return {"world": self.world.state_dict(), "rng": self.rng_state(), "actions": torch.from_numpy(actions)}
 
     def restore_on_next_reset(self, state: dict) -> None:
         """Put the `episode_state()` of a checkpoint into this env; the collector's first full reset keeps it.
 
         Checked and applied now, so a state that does not fit raises TrainingError before any collection.
+        With an action log (checkpoints of this version), the world is rebuilt by replaying it and must
+        match the saved state bit for bit; without one (older files), the saved joint state is loaded,
+        which continues the episodes up to PhysX's link drift (~1e-7).
         """
         w = self.world
         try:
@@ -69,13 +94,48 @@ class ResumableEnv(SafeNavBatchEnv):
             world = _legacy_world_state(state, w) if legacy else state["world"]
             if len(world["pose"]) != w.n or len(state["rng"]) != w.n:
                 raise ValueError(f"it holds {len(world['pose'])} env slots, this run has {w.n}")
-            w.load_state_dict(world)
-            if legacy:
-                w.observe()  # those files hold no observations; every slot was mid-episode, so rescan all
-            self.set_rng_state(state["rng"])
+            actions = state.get("actions")
+            if actions is not None and len(actions):
+                self._replay(actions, world, state["rng"])
+            else:
+                self._actions = None  # the steps before this point are unknown: later files hold no log
+                w.load_state_dict(world)
+                if legacy:
+                    w.observe()  # those files hold no observations; every slot was mid-episode, so rescan all
+                self.set_rng_state(state["rng"])
         except (KeyError, IndexError, TypeError, ValueError) as e:
             raise TrainingError(f"checkpoint episodes do not fit this run: {type(e).__name__}: {e}") from None
         self._pending = True
+
+    def _replay(self, actions, world: dict, rng: list) -> None:
+        """Rebuild the world from the stage's first reset and its action log, as the collector drove it."""
+        if not (isinstance(actions, torch.Tensor) and actions.dtype == torch.uint8 and actions.dim() == 2
+                and actions.shape[1] == self.world.n):
+            raise ValueError(f"'actions' must be a uint8 tensor (steps, {self.world.n})")
+        log = actions.numpy()
+        if int(log.max()) >= self.preset.n_actions:
+            raise ValueError(f"'actions' holds action {int(log.max())}, this preset has {self.preset.n_actions}")
+        w = self.world
+        # The calls of SafeNavBatchEnv._reset/_step, in the collector's order: one full reset, then
+        # each step followed by a reset of the slots whose episode ended.
+        every = np.arange(w.n)
+        w.reset_slots(every, [self._rngs[k] for k in every])
+        w.observe(every)
+        for row in log:
+            w.step(row.astype(np.int64))
+            done = np.flatnonzero(w.needs_reset)
+            if len(done):
+                w.reset_slots(done, [self._rngs[k] for k in done])
+                w.observe(done)
+        self._actions = list(log)
+        now = w.state_dict()
+        for k, v in world.items():
+            saved = np.asarray(v.numpy() if hasattr(v, "numpy") else v)
+            if k not in now or not np.array_equal(now[k].numpy(), saved, equal_nan=True):
+                raise ValueError(f"replaying its {len(log)} action steps does not reproduce world state {k!r} "
+                                 "(another SAPIEN/PhysX build?)")
+        if self.rng_state() != list(rng):
+            raise ValueError(f"replaying its {len(log)} action steps does not reproduce the spawn generators")
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)

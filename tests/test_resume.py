@@ -117,6 +117,25 @@ def test_sigkill_after_first_checkpoint_then_resume(tmp_path, reference):
     assert_same_run(reference, out)
 
 
+def test_uninterrupted_run_does_not_depend_on_checkpoint_every(tmp_path, reference):
+    """Taking a checkpoint leaves the run alone: checkpoints every 6000 steps or only at stage ends
+    (60000) give the same weights, metrics rows and best networks, bit for bit."""
+    out = tmp_path / "run"
+    train(TrainConfig(out=str(out), **{**QUICK_TOL, "checkpoint_every": 60_000}), quiet=True)
+    a, b = (load_checkpoint(r / "checkpoints" / "last.pt") for r in (reference, out))
+    for net in ("actor", "critic"):
+        assert a[net].keys() == b[net].keys()
+        for k in a[net]:
+            assert torch.equal(a[net][k], b[net][k]), (net, k, float((a[net][k] - b[net][k]).abs().max()))
+    assert rows(reference) == rows(out)
+    best = sorted(p.name for p in (reference / "checkpoints").glob("best-*.pt"))
+    assert best and best == sorted(p.name for p in (out / "checkpoints").glob("best-*.pt"))
+    for f in best:  # the same networks; the config hash in their meta covers checkpoint_every, by design
+        ca, cb = (load_checkpoint(r / "checkpoints" / f) for r in (reference, out))
+        assert ca["meta"].pop("config_hash") != cb["meta"].pop("config_hash")
+        assert first_difference(ca, cb) is None, f"{f}: {first_difference(ca, cb)}"
+
+
 # -- the world's state and older checkpoints ---------------------------------------
 
 def _world(n: int = 8) -> NavWorld:
@@ -196,8 +215,13 @@ def test_older_checkpoint_resumes_like_a_new_one(tmp_path):
     good = torch.load(last, weights_only=True)
     bad_world = {**good, "episodes": {**good["episodes"], "world": {
         **good["episodes"]["world"], "pose": good["episodes"]["world"]["pose"][:5]}}}
+    log = good["episodes"]["actions"].clone()
+    assert log.dtype == torch.uint8 and log.shape == (600 // 20, 20)
+    log[3, 7] = (log[3, 7] + 1) % get_preset("paper").n_actions  # another action than the run took
+    bad_log = {**good, "episodes": {**good["episodes"], "actions": log}}
     for bad, match in ((bad_world, "episodes do not fit this run.*5 env slots, this run has 20"),
-                       ({**good, "torch_rng": "seed"}, "wrong type")):
+                       ({**good, "torch_rng": "seed"}, "wrong type"),
+                       (bad_log, "replaying its 30 action steps does not reproduce world state 'pose'")):
         shutil.copytree(tmp_path / "new", tmp_path / "bad", dirs_exist_ok=True)
         with open(tmp_path / "bad" / "checkpoints" / "last.pt", "wb") as f:
             torch.save(bad, f)
