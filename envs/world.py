@@ -130,9 +130,11 @@ class NavWorld:
         The per-slot arrays (`STATE_ARRAYS`, same dtypes) and each robot's joint state as PhysX
         holds it (float32): "qpos", "qvel" and "drive" (joint velocity targets), all (N, 3).
         PhysX also integrates link poses and velocities step by step; they drift from what the
-        joint state gives by rounding (~1e-7) and cannot be set, so `load_state_dict` rebuilds them
-        from the joint state: a world that must continue exactly like one restored from this state
-        (a training run at a checkpoint) loads its own state back too.
+        joint state gives by rounding (~1e-7), and neither this state nor PhysX's packed state
+        (`PhysxCpuSystem.pack()`: root pose and velocity, qpos, qvel, drive targets) holds them, nor
+        can they be set: `load_state_dict` rebuilds them from the joint state, so a world loaded
+        from this state continues like the saved one up to that drift. Exact continuation replays
+        the actions since the world's first reset instead (`ResumableEnv` in the recipes).
         """
         import torch  # here only: the Gymnasium view of the world needs no torch
 
