@@ -141,7 +141,10 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
         adv, loss_module = make_loss(actor, critic, cfg)
         mid_stage = step > start
         if mid_stage:
-            env.restore_on_next_reset(state["episodes"])
+            try:
+                env.restore_on_next_reset(state["episodes"])
+            except TrainingError as e:
+                raise CheckpointError(f"{ckpt_dir / 'last.pt'}: {e}") from None
             optim.load_state_dict(state["optimizer"])
         else:
             stats.new_stage(cfg.num_envs)
@@ -182,7 +185,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
                 best = _keep_best(ckpt_dir, best, step, rates["rolling_success"], nets)
             if step % cfg.checkpoint_every == 0 or step == end:
                 extra = {"optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                         "episodes": env.episode_state(), "stats": stats.state_dict(), "best": best,
+                         "episodes": env.episode_state(with_actions=step != end), "stats": stats.state_dict(), "best": best,
                          "step": step, "stage_index": i, "config": run_info}
                 if step == end:
                     save_checkpoint(ckpt_dir / f"stage-{i}-{Path(stage.room).stem}.pt", **nets, **extra)
@@ -212,7 +215,11 @@ def _resume_state(path: Path, cfg: TrainConfig, chash: str) -> dict | None:
     for key in ("config", "step", "optimizer", "episodes", "torch_rng"):
         if key not in state:
             raise CheckpointError(f"{path}: not a resumable training checkpoint (no {key!r})")
-    saved = state["config"]
+    rng, saved = state["torch_rng"], state["config"]
+    if not (isinstance(rng, torch.Tensor) and rng.dtype == torch.uint8) or not isinstance(saved, dict) \
+            or not isinstance(state["step"], int) or not isinstance(state["episodes"], dict):
+        raise CheckpointError(f"{path}: not a resumable training checkpoint (torch_rng, config, step or "
+                              "episodes of the wrong type)")
     if saved.get("config_hash") != chash:
         now = asdict(cfg)
         diff = sorted(k for k in now if k != "out" and saved.get(k) != now[k])
