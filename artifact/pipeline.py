@@ -12,6 +12,7 @@ record carries the current key, and an interrupted run resumes from there.
 from __future__ import annotations
 
 import ctypes
+import graphlib
 import hashlib
 import importlib
 import json
@@ -94,6 +95,10 @@ class Pipeline:
             for d in s.deps:
                 if d not in self.steps:
                     raise ValueError(f"step {s.id} depends on unknown step {d}")
+        try:  # up front: the keys and the order below recurse through the dependencies
+            graphlib.TopologicalSorter({s.id: s.deps for s in steps}).prepare()
+        except graphlib.CycleError as e:
+            raise ValueError(f"dependency cycle: {' -> '.join(e.args[1])}") from None
         self.out = Path(out_dir)
         self.keys = self._keys()
         self.dependents = self._dependents()
@@ -167,8 +172,8 @@ class Pipeline:
                     if progress:
                         progress(sid, "start")
                     running[pool.submit(self.steps[sid], str(self.out))] = sid
-                if not running:
-                    raise RuntimeError(f"cannot schedule {sorted(todo)}: dependency cycle")
+                if not running:  # cannot happen: the graph was checked for cycles when the pipeline was built
+                    raise RuntimeError(f"cannot schedule {sorted(todo)}")
                 for fut in pool.wait_any(list(running)):
                     sid = running.pop(fut)
                     try:

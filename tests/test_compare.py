@@ -249,7 +249,11 @@ def test_a_copy_of_the_committed_quick_results_has_every_step_cached(quick_copy,
     cand = _copy(quick_copy, tmp_path / "cand")
     assert main(["reproduce-all", "--profile", "quick", "--out", str(cand), "--dry-run"]) == 0
     lines = capsys.readouterr().out.split("\n")
-    assert len([x for x in lines if x.startswith("skip")]) == 28 and not any(x.startswith("run") for x in lines)
+    from safenav_artifact.profiles import QUICK
+    from safenav_artifact.steps import build_steps
+
+    every = len(build_steps(QUICK))
+    assert len([x for x in lines if x.startswith("skip")]) == every and not any(x.startswith("run") for x in lines)
 
 
 # -- reproduce-all: a work folder, the reference untouched, the verdict ------------------
@@ -276,7 +280,7 @@ def test_reproduce_all_computes_in_its_work_folder_and_compares(tiny):
     home, first, second, before = tiny
     assert "not compared: the output folder results/tiny is the reference" in first.stdout
     assert second.returncode == 0, second.stdout + second.stderr[-3000:]
-    assert "4 of 4 steps to run under runs/reproduce/tiny" in second.stderr
+    assert "5 of 5 steps to run under runs/reproduce/tiny" in second.stderr
     work = home / "runs" / "reproduce" / "tiny"
     assert (work / "REPORT.md").exists() and (work / "eval" / "e2e-s0" / "episodes.parquet").exists()
     assert _snapshot(home / "results" / "tiny") == before, "the reference changed"

@@ -152,3 +152,12 @@ def test_the_authors_profile_trains_with_their_learner_and_curriculum(tmp_path):
     assert (config["learner"], config["returns"], config["epochs"], config["minibatch"], config["num_envs"],
             config["optimizer_scope"], config["max_grad_norm"]) == ("authors", "mc", 80, 6000, 4, "run", 0.0)
     assert config["curriculum"]["stages"][1]["freeze_critic"] is True
+
+
+def test_a_dependency_cycle_is_refused_when_the_pipeline_is_built(tmp_path):
+    from safenav_artifact.pipeline import Pipeline, Step
+
+    steps = [Step("a", "tests.pipeline_steps:noop", {}, deps=("c",)), Step("b", "tests.pipeline_steps:noop", {}, deps=("a",)),
+             Step("c", "tests.pipeline_steps:noop", {}, deps=("b",))]
+    with pytest.raises(ValueError, match=r"dependency cycle: (a|b|c) -> (a|b|c) -> (a|b|c) -> (a|b|c)"):
+        Pipeline(steps, tmp_path)
