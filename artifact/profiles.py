@@ -56,7 +56,7 @@ class Profile:
             # Left out for the default, so the records of runs made before presets were a profile field
             # (results/paper, results/quick) keep their keys.
             del d["preset"]
-        for key, default in (("reference_policies", False), ("learner", "artifact"), ("curricula", [])):
+        for key, default in (("reference_policies", False), ("learner", "artifact"), ("curricula", ())):
             if d[key] == default:
                 del d[key]  # likewise
         return d
