@@ -71,7 +71,7 @@ def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
     methods = res.methods
     claims = []
     if "e2e" in methods:
-        claims.append(_steps_claim(res))
+        claims.append(steps_claim(res))
         final = np.array([np.nanmax(res.curves[run]["rolling_success"][-max(1, len(res.curves[run]["step"]) // 10):])
                           for run in res.runs("e2e")])
         mean, lo, hi = bootstrap_mean(100 * final)
@@ -141,7 +141,7 @@ def _size_note(verdict: str, hi: float, paper: float) -> str:
     return ""
 
 
-def _steps_claim(res: FolderResults) -> dict[str, Any]:
+def steps_claim(res: FolderResults) -> dict[str, Any]:
     steps = np.array([steps_to_success(res.curves[run]) for run in res.runs("e2e")])
     budget = max(float(np.nanmax(res.curves[run]["step"])) for run in res.runs("e2e"))
     paper = E2E_STEPS_TO_HIGH_SUCCESS

@@ -70,7 +70,7 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
     runs = [run_name(m, s) for m in profile["methods"] for s in profile["train_seeds"]]
     return FolderResults(
         out=out, profile=profile,
-        curves={run: _metrics(out / "runs" / run / "metrics.csv") for run in runs},
+        curves={run: read_metrics(out / "runs" / run / "metrics.csv") for run in runs},
         evals={run: {row["room"]: row for row in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]}
                for run in runs},
         verify={run: _verify_rows(out, run) for run in runs},
@@ -100,7 +100,7 @@ def _reference(out: Path) -> dict[str, dict[str, Any]]:
     return found if len(found) == 3 else {}
 
 
-def _metrics(path: Path) -> dict[str, np.ndarray]:
+def read_metrics(path: Path) -> dict[str, np.ndarray]:
     with open(path) as f:
         rows = list(csv.DictReader(f))
     return {key: np.array([float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows])

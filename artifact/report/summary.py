@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from safenav_recipes.atomic import write_text  # noqa: E402
 
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2  # noqa: E402
+from .claims import steps_claim  # noqa: E402
+from .data import FolderResults, read_metrics, run_name  # noqa: E402
 from .figures import save_figure  # noqa: E402
 from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
 
@@ -70,9 +72,29 @@ def paper_values() -> dict[str, str]:
 
 def _load(root: Path, cond: Condition) -> dict[str, dict[str, Any]] | None:
     path = root / cond.folder / "tables" / cond.claims_file
-    if not path.exists():
+    if path.exists():
+        return {c["id"]: c for c in json.loads(path.read_text())["claims"]}
+    if cond.claims_file == CLAIMS_FILE:
+        return _in_progress(root / cond.folder)
+    return None
+
+
+def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
+    """A folder whose pipeline has not finished: C0 from the E2E runs that have (marked as such), else None."""
+    manifest = folder / "manifest.json"
+    if not manifest.exists():
         return None
-    return {c["id"]: c for c in json.loads(path.read_text())["claims"]}
+    profile = json.loads(manifest.read_text())["profile"]
+    seeds = [s for s in profile["train_seeds"] if (folder / "runs" / run_name("e2e", s) / "done.json").exists()]
+    if not seeds:
+        return {}
+    runs = [run_name("e2e", s) for s in seeds]
+    res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
+                        curves={r: read_metrics(folder / "runs" / r / "metrics.csv") for r in runs}, evals={}, verify={},
+                        records=[], reference={})
+    c0 = steps_claim(res)
+    c0["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
+    return {"C0": c0}
 
 
 def write_summary(root: Path) -> dict[str, Any]:
@@ -89,7 +111,7 @@ def write_summary(root: Path) -> dict[str, Any]:
             if claims is None:
                 cells.append("not run")
             elif cid not in claims:
-                cells.append("-")
+                cells.append("in progress" if not (root / c.folder / "tables" / c.claims_file).exists() else "-")
             else:
                 x = claims[cid]
                 cells.append(f"{x['effect']} {format_ci(x['ci95'])} **{x['verdict']}**")
@@ -99,7 +121,7 @@ def write_summary(root: Path) -> dict[str, Any]:
              "condition's effect, its 95 % interval and its verdict (*confirmed*: the interval excludes zero in "
              "the paper's direction; *refuted*: it excludes the paper's own effect; *inconclusive*: neither; the "
              "rule of each claim is in the folder's REPORT.md). \"not run\" marks a condition whose results "
-             "folder is not there yet.", "",
+             "folder is not there yet, \"in progress\" one whose pipeline has not finished.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
              *["| " + " | ".join(r) + " |" for r in rows], "",
              "Conditions: " + "; ".join(f"*{c.title}*: results/{c.folder}/" for c in CONDITIONS) + ".", "",

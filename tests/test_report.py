@@ -1,0 +1,48 @@
+"""The report's verdict rules and the summary across conditions, on real results folders."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from safenav_artifact.report import claims as rules
+from safenav_artifact.report import write_summary
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(("lo", "hi", "verdict"), [(0.5, 12.0, "confirmed"), (-4.9, 4.0, "refuted"),
+                                                   (-1.0, 11.0, "inconclusive"), (2.0, 5.0, "confirmed")])
+def test_directional_verdicts(lo, hi, verdict):
+    # The paper's effect is 10.8 pp: refuted when the interval excludes it, confirmed when it excludes 0.
+    assert rules.directional(lo, hi, 10.8) == verdict
+
+
+def test_equivalence_and_threshold_verdicts():
+    assert rules.within(-2.0, 2.5, -3, 3) == "confirmed"
+    assert rules.within(-2.0, 5.5, -3, 3) == "inconclusive"
+    assert rules.within(3.5, 9.0, -3, 3) == "refuted"
+    assert rules.above(99.0, 100.0, 80) == "confirmed" and rules.above(1.6, 7.5, 80) == "refuted"
+
+
+def test_the_summary_reads_finished_and_running_conditions(tmp_path):
+    # A finished condition (the committed quick folder standing in for `paper`) and one still running.
+    shutil.copytree(ROOT / "results" / "quick" / "tables", tmp_path / "paper" / "tables")
+    running = tmp_path / "released"
+    run = running / "runs" / "e2e-s0"
+    run.mkdir(parents=True)
+    profile = json.loads((ROOT / "results" / "quick" / "manifest.json").read_text())["profile"]
+    (running / "manifest.json").write_text(json.dumps({"profile": profile, "status": "incomplete"}))
+    shutil.copy(ROOT / "results" / "paper" / "runs" / "e2e-s0" / "metrics.csv", run / "metrics.csv")
+    (run / "done.json").write_text("{}")
+    write_summary(tmp_path)
+    text = (tmp_path / "SUMMARY.md").read_text()
+    paper = {c["id"]: c for c in json.loads((tmp_path / "paper" / "tables" / "claims.json").read_text())["claims"]}
+    c2 = next(line for line in text.splitlines() if line.startswith("| C2:"))
+    assert paper["C2"]["effect"] in c2 and f"**{paper['C2']['verdict']}**" in c2 and "in progress" in c2
+    c0 = next(line for line in text.splitlines() if line.startswith("| C0:"))
+    assert "0.29M" in c0 and "E2E only, 1 of 3 seeds" in c0  # the committed paper run's seed 0 passes 80 % at 0.29M
+    assert c0.count("not run") == 3 and (tmp_path / "summary.png").exists()
