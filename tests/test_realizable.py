@@ -234,7 +234,9 @@ def test_report_table2_takes_realizable_rates_and_says_whether_the_order_holds(t
     from safenav_artifact.report import write_report
 
     out = tmp_path / "quick"
-    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("wandb", "*.pt", "runs"))
+    # Older results: no states files beside the verification files.
+    shutil.copytree(ROOT / "results" / "quick", out,
+                    ignore=shutil.ignore_patterns("wandb", "*.pt", "runs", "*-states.json"))
     shutil.copytree(ROOT / "results" / "quick" / "runs", out / "runs", ignore=shutil.ignore_patterns("*.pt"))
     write_report(out, QUICK.as_dict())
     table = (out / "tables" / "table2_violation_rate.md").read_text()
