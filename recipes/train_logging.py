@@ -163,31 +163,3 @@ def _fmt(v: Any) -> Any:
         return f"{v:.6g}"
     return v
 
-
-def plot_metrics(runs: dict[str, str | Path], out: str | Path, *, key: str = "rolling_success") -> None:
-    """Plot `key` (default rolling success) against steps for each run's metrics.csv; stage changes dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .atomic import atomic_path
-
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for label, path in runs.items():
-        with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r[key] not in ("", "nan")]
-        steps = [int(r["step"]) / 1e6 for r in rows]
-        ax.plot(steps, [float(r[key]) for r in rows], label=label, lw=1.2)
-        for a, b in zip(rows, rows[1:], strict=False):
-            if a["stage"] != b["stage"]:
-                ax.axvline(int(b["step"]) / 1e6, color="0.7", ls="--", lw=0.8)
-    ax.axhline(0.8, color="0.5", ls=":", lw=0.8)
-    ax.set_xlabel("environment steps (M)")
-    ax.set_ylabel(key.replace("_", " ") + " (last 100 episodes)")
-    ax.set_ylim(0, 1)
-    ax.legend(loc="lower right")
-    fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format=Path(out).suffix.lstrip(".") or "png", dpi=120)
-    plt.close(fig)
