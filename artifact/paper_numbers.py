@@ -1,7 +1,5 @@
 """The paper's own numbers (SAC '22, Tables 1 and 2, Section 4.1), to set beside the reproduction's."""
 
-ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
-
 # Table 1: collision-rate gain over E2E, percentage points, per room, then the total average.
 TABLE1 = {
     "tol": {"finalEnv": 7.6, "envTest1": 11.0, "envTest2": 8.0, "envTest3": 9.0, "envTest4": 14.0, "envTest5": 12.0,
