@@ -37,13 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module in COMMANDS.items():
-        try:
-            mod = importlib.import_module(f"safenav_artifact.commands.{module}")
-        except ModuleNotFoundError as e:
-            if e.name != f"safenav_artifact.commands.{module}":
-                raise
-            continue  # a command not written yet
-        mod.add_parser(sub, name)
+        importlib.import_module(f"safenav_artifact.commands.{module}").add_parser(sub, name)
     return parser
 
 

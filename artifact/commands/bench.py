@@ -20,12 +20,7 @@ def add_parser(sub, name: str) -> None:
                                    "measurements (one JSON object with --json).")
     bsub = p.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     for b in BENCHMARKS:
-        try:
-            mod = importlib.import_module(f"safenav_artifact.benchmarks.{b}")
-        except ModuleNotFoundError as e:
-            if e.name != f"safenav_artifact.benchmarks.{b}":
-                raise
-            continue
+        mod = importlib.import_module(f"safenav_artifact.benchmarks.{b}")
         # argparse %-formats help strings: a docstring's "%" (as in "+-0.1 %") must be doubled.
         summary = (mod.__doc__ or "").strip().splitlines()[0].replace("%", "%%")
         bp = bsub.add_parser(b, help=summary, description=mod.__doc__,
