@@ -32,9 +32,8 @@ _DRIVE_DAMPING = 1e6  # joint velocity drives: stiff enough to track a target wi
 
 @dataclass
 class Slot:
-    """One room slot: its room, where it sits in the scene, and its robot."""
+    """One room slot: where it sits in the scene, and its robot."""
 
-    room: RoomSpec
     origin: np.ndarray
     robot: px.PhysxArticulation
     joints: list
@@ -52,14 +51,13 @@ class RoomScene:
         self.scene.set_timestep(timestep)
         self.slots: list[Slot] = []
         self._sphere_components: set = set()
-        self._wall_components: set = set()
         side = math.ceil(math.sqrt(len(rooms)))
         for k, room in enumerate(rooms):
             origin = np.array([(k % side) * self.spacing, (k // side) * self.spacing, 0.0])
             self._build_room(k, room, origin)
             robot = self._build_robot(k, origin)
             body = robot.get_links()[-1]
-            self.slots.append(Slot(room, origin, robot, robot.get_active_joints(), body))
+            self.slots.append(Slot(origin, robot, robot.get_active_joints(), body))
         self._slot_of_robot = {id(s.robot_body): k for k, s in enumerate(self.slots)}
         self.scene.step()  # let PhysX register the initial poses
 
@@ -71,8 +69,7 @@ class RoomScene:
                 _quat_z(math.radians(b.yaw_deg)),
             )
             builder.add_box_collision(pose, half_size=[b.size[0] / 2, b.size[1] / 2, b.height / 2])
-        walls = builder.build_static(name=f"slot{k}/walls")
-        self._wall_components.add(walls.find_component_by_type(px.PhysxRigidStaticComponent))
+        builder.build_static(name=f"slot{k}/walls")
         for s in room.spheres:
             sb = self.scene.create_actor_builder()
             sb.add_sphere_collision(sapien.Pose([0, 0, 0]), radius=s.radius)
