@@ -32,8 +32,6 @@ class StepResult:
     reward: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
-    success: np.ndarray
-    collision: np.ndarray
 
 
 class NavWorld:
@@ -224,7 +222,7 @@ class NavWorld:
         self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
             collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
         self.needs_reset |= terminated | truncated
-        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated, success, collision)
+        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated)
 
     # -- sensing --------------------------------------------------------------
 
