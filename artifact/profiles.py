@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
+from safenav_recipes.protocol import TEST_ROOMS
+
 
 @dataclass(frozen=True)
 class Profile:
@@ -62,17 +64,15 @@ class Profile:
         return d
 
 
-_TEST_ROOMS = ("finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
-
 PAPER = Profile(
     name="paper", train_profile="paper", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
-    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best",
+    eval_rooms=TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best",
     verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_boxes=8192,
 )
 
 QUICK = Profile(
     name="quick", train_profile="quick", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
-    eval_rooms=_TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
+    eval_rooms=TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
     verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_boxes=2048,
     realizable_states=2_000, certify_states=200,
 )
