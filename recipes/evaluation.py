@@ -30,7 +30,7 @@ from scipy import stats
 from safenav.preset import Preset, get_preset
 from safenav.room import RoomSpec, get_room
 from safenav.spawn import Spawn, draw_spawn
-from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+from safenav.world import OUTCOME_COLLISION, OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
 
 from .atomic import atomic_path, write_json, write_text
 from .checkpoint import CheckpointError, load_actor, model_file
@@ -535,7 +535,8 @@ def _episode_table(parts, sources: list[PolicySource], room_order: list[str]) ->
     with np.errstate(divide="ignore", invalid="ignore"):
         deviation = (data["path_length"] + data["final_goal_distance"]) / data["shortest_path"]
     names = np.array([s.path for s in sources], dtype=object)
-    outcome_names = np.array(["none", "success", "collision", "timeout"], dtype=object)
+    name_of = {OUTCOME_NONE: "none", **OUTCOMES}
+    outcome_names = np.array([name_of[code] for code in range(len(name_of))], dtype=object)  # index: the code
     return pa.table({
         "checkpoint": pa.array(names[data["policy"]], pa.string()),
         "room": pa.array(np.array(room_order, dtype=object)[rix], pa.string()),

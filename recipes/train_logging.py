@@ -34,8 +34,10 @@ class EpisodeStats:
 
     def __init__(self, num_envs: int):
         self.running = np.zeros(num_envs)  # return of each slot's episode so far
-        self.window: deque = deque(maxlen=WINDOW)  # (outcome, return); outcome 1 success, 2 collision, 3 timeout
-        self.totals = np.zeros(4, np.int64)  # episodes, successes, collisions, timeouts (whole run)
+        self.window: deque = deque(maxlen=WINDOW)  # (outcome, return); outcome: safenav.world's OUTCOME_* code
+        # Whole run: episodes at index 0, then the episodes of each outcome at its code (1 success, 2 collision,
+        # 3 timeout).
+        self.totals = np.zeros(4, np.int64)
 
     def new_stage(self, num_envs: int) -> None:
         self.running = np.zeros(num_envs)
@@ -43,6 +45,9 @@ class EpisodeStats:
 
     def update(self, data) -> None:
         """Fold one [N, T] batch in, time step by time step."""
+        # Imported here, not at the top: artifact.tracking imports this module without the simulator.
+        from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+
         reward = data["next", "reward"].reshape(data.shape).numpy().astype(np.float64)
         done = data["next", "done"].reshape(data.shape).numpy()
         success = data["next", "success"].reshape(data.shape).numpy()
@@ -50,25 +55,28 @@ class EpisodeStats:
         for t in range(data.shape[1]):
             self.running += reward[:, t]
             for k in np.flatnonzero(done[:, t]):
-                outcome = 1 if success[k, t] else 2 if collision[k, t] else 3
+                outcome = OUTCOME_SUCCESS if success[k, t] else OUTCOME_COLLISION if collision[k, t] else OUTCOME_TIMEOUT
                 self.window.append((outcome, float(self.running[k])))
                 self.totals[0] += 1
                 self.totals[outcome] += 1
                 self.running[k] = 0.0
 
     def rates(self) -> dict[str, float]:
+        from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+
         n = len(self.window)
         out = np.array([o for o, _ in self.window])
         tot = max(int(self.totals[0]), 1)
         nan = float("nan")
         return {
             "episodes": int(self.totals[0]),
-            "rolling_success": float(np.mean(out == 1)) if n else nan,
-            "rolling_collision": float(np.mean(out == 2)) if n else nan,
-            "rolling_timeout": float(np.mean(out == 3)) if n else nan,
+            "rolling_success": float(np.mean(out == OUTCOME_SUCCESS)) if n else nan,
+            "rolling_collision": float(np.mean(out == OUTCOME_COLLISION)) if n else nan,
+            "rolling_timeout": float(np.mean(out == OUTCOME_TIMEOUT)) if n else nan,
             "rolling_return": float(np.mean([r for _, r in self.window])) if n else nan,
-            "overall_success": float(self.totals[1] / tot), "overall_collision": float(self.totals[2] / tot),
-            "overall_timeout": float(self.totals[3] / tot),
+            "overall_success": float(self.totals[OUTCOME_SUCCESS] / tot),
+            "overall_collision": float(self.totals[OUTCOME_COLLISION] / tot),
+            "overall_timeout": float(self.totals[OUTCOME_TIMEOUT] / tot),
         }
 
     def state_dict(self) -> dict:
