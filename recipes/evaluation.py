@@ -34,6 +34,7 @@ from safenav.world import OUTCOME_COLLISION, OUTCOME_NONE, OUTCOME_SUCCESS, OUTC
 
 from .atomic import atomic_path, write_json, write_text
 from .checkpoint import CheckpointError, load_actor, model_file
+from .intervals import clopper_pearson
 from .protocol import TEST_ROOMS
 
 OUTCOMES = {OUTCOME_SUCCESS: "success", OUTCOME_COLLISION: "collision", OUTCOME_TIMEOUT: "timeout"}
@@ -561,8 +562,8 @@ def rate_ci(k: int, n: int) -> tuple[float, float, float]:
     """Rate k/n and its 95% Clopper-Pearson interval (NaN when n = 0)."""
     if n == 0:
         return math.nan, math.nan, math.nan
-    ci = stats.binomtest(int(k), int(n)).proportion_ci(0.95, method="exact")
-    return k / n, float(ci.low), float(ci.high)
+    low, high = clopper_pearson(k, n, 0.95)
+    return k / n, low, high
 
 
 def mean_ci(x: np.ndarray) -> tuple[float, float, float]:

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from scipy import stats
 
+from ..intervals import clopper_pearson
 from .network import Network, apply_activation
 from .spec import Problem, box_arrays, check_dimensions
 
@@ -68,12 +69,6 @@ def sample_count(half_width: float, confidence: float) -> int:
         raise ValueError("need 0 < half_width < 0.5 and 0 < confidence < 1")
     z = stats.norm.ppf(0.5 + confidence / 2)
     return math.ceil(z * z / (4 * half_width * half_width))
-
-
-def clopper_pearson(k: int, n: int, confidence: float) -> tuple[float, float]:
-    """Exact binomial confidence interval for k successes in n trials."""
-    ci = stats.binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
-    return float(ci.low), float(ci.high)
 
 
 def _folded(net: Network, problem: Problem):
