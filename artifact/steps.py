@@ -21,6 +21,7 @@ from .tracking import log_step_summary, pipeline_group
 
 
 def run_name(method: str, seed: int) -> str:
+    """The folder name of one training run, e.g. "tol-s0"."""
     return f"{method}-s{seed}"
 
 

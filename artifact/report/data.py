@@ -11,12 +11,9 @@ from typing import Any
 
 import numpy as np
 
+from ..steps import run_name
+
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
-
-
-def run_name(method: str, seed: int) -> str:
-    """The folder name of one training run, e.g. "tol-s0"."""
-    return f"{method}-s{seed}"
 
 
 @dataclass(frozen=True)
