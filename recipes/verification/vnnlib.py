@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_text
 from .errors import VerificationInputError
 from .spec import CompiledProperty, GeneralProperty, UnsafeRegion
 
@@ -53,7 +54,7 @@ def write_vnnlib(prop: CompiledProperty | GeneralProperty, path: str | Path | No
     lines.append("(assert (or\n    " + "\n    ".join(terms) + "\n))")
     text = "\n".join(lines) + "\n"
     if path is not None:
-        Path(path).write_text(text)
+        write_text(path, text)  # atomically: a reader never sees half a property
     return text
 
 
