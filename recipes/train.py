@@ -55,6 +55,21 @@ N_BEST = 5
 logging.getLogger("torchrl").setLevel(logging.WARNING)  # its buffer-initialised INFO lines are noise here
 
 
+def stage_env_seed(seed: int, stage: int) -> int:
+    """Seed of stage `stage`'s env: slot k draws its spawns and goals from `default_rng([this, k])`.
+
+    Each stage starts a fresh env, so its episodes are shifted by a large prime per stage; for run seeds
+    below that prime, no two (seed, stage) pairs share a stream.
+    """
+    return seed + 1_000_003 * stage
+
+
+def stage_torch_seed(seed: int, stage: int) -> int:
+    """torch's global seed when stage `stage` starts afresh: the policy's sampled actions and PPO's
+    minibatch order (a stage resumed mid-way puts back the saved torch RNG state instead)."""
+    return seed * 1000 + stage + 1
+
+
 _HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
 """Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
 
@@ -134,7 +149,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
     for i, (stage, (start, end)) in enumerate(zip(curriculum.stages, curriculum.stage_bounds(), strict=True)):
         if step >= end:
             continue
-        env = ResumableEnv(stage.room, cfg.num_envs, preset=preset, seed=cfg.seed + 1_000_003 * i,
+        env = ResumableEnv(stage.room, cfg.num_envs, preset=preset, seed=stage_env_seed(cfg.seed, i),
                            shortest_paths=False)
         optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg, freeze_critic=stage.freeze_critic,
                                previous=optim)
@@ -156,7 +171,7 @@ def _train(cfg: TrainConfig, *, resume: bool, quiet: bool, stop_after: int | Non
         if mid_stage:
             torch.set_rng_state(state["torch_rng"])
         else:
-            torch.manual_seed(cfg.seed * 1000 + i + 1)
+            torch.manual_seed(stage_torch_seed(cfg.seed, i))
         pbar.set_description(f"{curriculum.name} s{cfg.seed} {i}:{stage.room}")
         t0 = time.perf_counter()
         for data in collector:
