@@ -54,12 +54,15 @@ def small_result(ckpts):
 
 # -- room statistics ----------------------------------------------------------
 
-# shared/reference/README.md: footprint area (m2), min gap (m), gap between clusters (m).
+# shared/reference/README.md: footprint area (m2), min gap (m), gap between clusters (m). In envTest2..5 some
+# obstacles touch (as in envTest1), so the smallest gap is 0 and the reference's 0.025 m is the gap between
+# clusters. The gaps are quoted to the centimetre (0.025 to the millimetre): GAP_TOL is half a centimetre.
 REFERENCE = {
     "baseEnv": (50.0, 24.67, 24.67), "intEnv": (173.3, 0.0, 7.23), "finalEnv": (181.4, 3.02, 3.02),
-    "envTest1": (268.7, 0.0, 3.97), "envTest2": (252.3, 0.025, None), "envTest3": (248.9, 0.025, None),
-    "envTest4": (240.5, 0.025, None), "envTest5": (249.1, 0.025, None),
+    "envTest1": (268.7, 0.0, 3.97), "envTest2": (252.3, 0.0, 0.025), "envTest3": (248.9, 0.0, 0.025),
+    "envTest4": (240.5, 0.0, 0.025), "envTest5": (249.1, 0.0, 0.025),
 }
+GAP_TOL = 0.005
 
 
 @pytest.mark.parametrize("room", list(REFERENCE))
@@ -68,9 +71,8 @@ def test_room_statistics_match_reference(room):
     d = room_difficulty(room)
     assert d["obstacle_area_m2"] == pytest.approx(area, abs=0.5)
     assert d["obstacle_share"] == pytest.approx(area / 2304.0, abs=0.5 / 2304)
-    assert d["min_gap_m"] == pytest.approx(gap, abs=0.05)
-    if cluster_gap is not None:
-        assert d["min_cluster_gap_m"] == pytest.approx(cluster_gap, abs=0.05)
+    assert d["min_gap_m"] == pytest.approx(gap, abs=GAP_TOL)
+    assert d["min_cluster_gap_m"] == pytest.approx(cluster_gap, abs=GAP_TOL)
 
 
 # -- outcomes and summaries ---------------------------------------------------

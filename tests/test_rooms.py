@@ -11,7 +11,9 @@ from safenav.spawn import draw_spawn
 
 # From shared/reference/README.md (read out of the released Unity builds):
 # obstacle footprint area (m2) and minimum gap (m); where obstacles touch, the
-# gap between clusters of touching obstacles.
+# gap between clusters of touching obstacles. In envTest2..5 some obstacles touch (as in envTest1), so
+# the smallest gap is 0 and the reference's 0.025 m is the gap between clusters. The gaps are quoted to the
+# centimetre (0.025 to the millimetre): GAP_TOL is half a centimetre.
 REFERENCE = {
     "baseEnv": (50.0, 24.67, None),
     "intEnv": (173.3, 0.0, 7.23),
@@ -22,6 +24,7 @@ REFERENCE = {
     "envTest4": (240.5, 0.0, 0.025),
     "envTest5": (249.1, 0.0, 0.025),
 }
+GAP_TOL = 0.005
 
 GOOD = """
 name = "tiny"
@@ -49,9 +52,9 @@ def test_room_difficulty_matches_reference(name):
     room = get_room(name)
     area, gap, cluster_gap = REFERENCE[name]
     assert room.obstacle_area() == pytest.approx(area, abs=0.5)
-    assert room.min_obstacle_gap() == pytest.approx(gap, abs=0.05)
+    assert room.min_obstacle_gap() == pytest.approx(gap, abs=GAP_TOL)
     if cluster_gap is not None:
-        assert room.min_cluster_gap() == pytest.approx(cluster_gap, abs=0.05)
+        assert room.min_cluster_gap() == pytest.approx(cluster_gap, abs=GAP_TOL)
 
 
 def test_test_rooms_hold_two_spheres_and_no_inactive_box():
