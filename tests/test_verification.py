@@ -334,7 +334,8 @@ def test_prove_mode_runs_and_is_plausible():
     for estimator in ("sample", "interval"):
         r = V.prove_violation_rate(net, prob, V.ProveConfig(estimator=estimator, time_budget=5.0))
         assert 0.0 <= r.violation_rate <= 1.0 + 1e-12
-        assert r.violated + r.proved + r.unknown <= 1.0 + 1e-9
+        # Every sub-box of depth t weighs 2^-t and is proved, violated or left unknown: the weights sum to 1.
+        assert r.violated + r.proved + r.unknown == pytest.approx(1.0, abs=1e-12)
     r = V.prove_violation_rate(net, prob, V.ProveConfig(rounding=None, max_cycles=24, time_budget=5.0))
     assert abs(r.violation_rate - est.rate) < 0.1
 
