@@ -16,6 +16,21 @@ def make_number(config, out: Path):
     return {"value": config["value"]}
 
 
+def make_number_together(config, out: Path):
+    """make_number, once the steps of every value in config["together"] have started: such steps can
+    only finish if they run at the same time, in different processes. Adds this process's pid."""
+    import os
+    import time
+
+    (out / f"started-{config['value']}.pid").write_text(str(os.getpid()))
+    deadline = time.monotonic() + 60
+    while not all((out / f"started-{v}.pid").exists() for v in config["together"]):
+        if time.monotonic() > deadline:
+            raise TimeoutError("the other steps never ran alongside this one")
+        time.sleep(0.02)
+    return {**make_number(config, out), "pid": os.getpid()}
+
+
 def add_numbers(config, out: Path):
     _count(out, "sum")
     total = sum(int((out / f"number-{v}.txt").read_text()) for v in config["values"])

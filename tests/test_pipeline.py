@@ -1,6 +1,7 @@
 """The cached step graph of reproduce-all: skips, resumes, reruns only what changed, stops on failure."""
 
 import json
+import os
 
 import pytest
 
@@ -69,8 +70,13 @@ def test_a_failing_step_stops_the_run_and_keeps_finished_steps(tmp_path):
 
 
 def test_two_jobs_run_in_parallel_processes(tmp_path):
-    records = Pipeline(_steps(3, 4), tmp_path).run(jobs=2)
+    # Each number step waits until the other has started, so a run that is not parallel fails.
+    steps = [Step(f"n/{v}", "pipeline_steps:make_number_together", {"value": v, "together": [3, 4]}) for v in (3, 4)]
+    steps.append(Step("sum", "pipeline_steps:add_numbers", {"values": [3, 4]}, deps=("n/3", "n/4")))
+    records = Pipeline(steps, tmp_path).run(jobs=2)
     assert records["sum"]["outputs"] == {"sum": 7}
+    pids = {records[f"n/{v}"]["outputs"]["pid"] for v in (3, 4)}
+    assert len(pids) == 2 and os.getpid() not in pids, f"the two steps ran in processes {pids}"
 
 
 def test_the_paper_graph_has_every_run_evaluated_and_verified():
