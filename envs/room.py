@@ -152,6 +152,17 @@ class RoomSpec:
         gaps = [a.distance(b) for i, a in enumerate(parts) for b in parts[i + 1 :]]
         return min(gaps) if gaps else math.inf
 
+    def difficulty(self) -> dict[str, float]:
+        """The paper's two difficulty metrics: obstacle area (m2 and share of the free floor), smallest
+        gap between two obstacles and between two groups of touching obstacles (m)."""
+        area = self.obstacle_area()
+        return {
+            "obstacle_area_m2": area,
+            "obstacle_share": area / self.floor_area,
+            "min_gap_m": self.min_obstacle_gap(),
+            "min_cluster_gap_m": self.min_cluster_gap(),
+        }
+
     # -- spawn rule -----------------------------------------------------------
 
     def robot_fits(self, x: float, y: float, yaw: float) -> bool:

@@ -76,14 +76,7 @@ class EvalConfig:
 
 def room_difficulty(room: RoomSpec | str) -> dict[str, float]:
     """The paper's two difficulty metrics of a room, from its geometry (shapely, via RoomSpec)."""
-    room = room if isinstance(room, RoomSpec) else get_room(room)
-    area = room.obstacle_area()
-    return {
-        "obstacle_area_m2": area,
-        "obstacle_share": area / room.floor_area,
-        "min_gap_m": room.min_obstacle_gap(),
-        "min_cluster_gap_m": room.min_cluster_gap(),
-    }
+    return (room if isinstance(room, RoomSpec) else get_room(room)).difficulty()
 
 
 # -- episodes -----------------------------------------------------------------

@@ -117,18 +117,18 @@ def _show(args: argparse.Namespace) -> int:
     return 0
 
 
+_STATS_DIGITS = {"obstacle_area_m2": 2, "obstacle_share": 4, "min_gap_m": 3, "min_cluster_gap_m": 3}
+"""Decimals each difficulty metric is printed with."""
+
+
 def _stats(args: argparse.Namespace) -> int:
     from safenav.room import get_room, room_names
 
     rows = []
     for name in room_names():
         r = get_room(name)
-        area = r.obstacle_area()
-        rows.append({
-            "room": name, "role": r.role, "obstacles": len(r.boxes) + len(r.spheres),
-            "obstacle_area_m2": round(area, 2), "obstacle_share": round(area / r.floor_area, 4),
-            "min_gap_m": round(r.min_obstacle_gap(), 3), "min_cluster_gap_m": round(r.min_cluster_gap(), 3),
-        })
+        rows.append({"room": name, "role": r.role, "obstacles": len(r.boxes) + len(r.spheres),
+                     **{k: round(v, _STATS_DIGITS[k]) for k, v in r.difficulty().items()}})
     if args.json:
         print(json.dumps(rows))
         return 0
