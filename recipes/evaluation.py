@@ -30,10 +30,11 @@ from scipy import stats
 from safenav.preset import Preset, get_preset
 from safenav.room import RoomSpec, get_room
 from safenav.spawn import Spawn, draw_spawn
-from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+from safenav.world import OUTCOME_COLLISION, OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
 
 from .atomic import atomic_path, write_json, write_text
 from .checkpoint import CheckpointError, load_actor, model_file
+from .intervals import clopper_pearson
 from .protocol import TEST_ROOMS
 
 OUTCOMES = {OUTCOME_SUCCESS: "success", OUTCOME_COLLISION: "collision", OUTCOME_TIMEOUT: "timeout"}
@@ -75,14 +76,7 @@ class EvalConfig:
 
 def room_difficulty(room: RoomSpec | str) -> dict[str, float]:
     """The paper's two difficulty metrics of a room, from its geometry (shapely, via RoomSpec)."""
-    room = room if isinstance(room, RoomSpec) else get_room(room)
-    area = room.obstacle_area()
-    return {
-        "obstacle_area_m2": area,
-        "obstacle_share": area / room.floor_area,
-        "min_gap_m": room.min_obstacle_gap(),
-        "min_cluster_gap_m": room.min_cluster_gap(),
-    }
+    return (room if isinstance(room, RoomSpec) else get_room(room)).difficulty()
 
 
 # -- episodes -----------------------------------------------------------------
@@ -535,7 +529,8 @@ def _episode_table(parts, sources: list[PolicySource], room_order: list[str]) ->
     with np.errstate(divide="ignore", invalid="ignore"):
         deviation = (data["path_length"] + data["final_goal_distance"]) / data["shortest_path"]
     names = np.array([s.path for s in sources], dtype=object)
-    outcome_names = np.array(["none", "success", "collision", "timeout"], dtype=object)
+    name_of = {OUTCOME_NONE: "none", **OUTCOMES}
+    outcome_names = np.array([name_of[code] for code in range(len(name_of))], dtype=object)  # index: the code
     return pa.table({
         "checkpoint": pa.array(names[data["policy"]], pa.string()),
         "room": pa.array(np.array(room_order, dtype=object)[rix], pa.string()),
@@ -560,8 +555,8 @@ def rate_ci(k: int, n: int) -> tuple[float, float, float]:
     """Rate k/n and its 95% Clopper-Pearson interval (NaN when n = 0)."""
     if n == 0:
         return math.nan, math.nan, math.nan
-    ci = stats.binomtest(int(k), int(n)).proportion_ci(0.95, method="exact")
-    return k / n, float(ci.low), float(ci.high)
+    low, high = clopper_pearson(k, n, 0.95)
+    return k / n, low, high
 
 
 def mean_ci(x: np.ndarray) -> tuple[float, float, float]:

@@ -34,8 +34,10 @@ class EpisodeStats:
 
     def __init__(self, num_envs: int):
         self.running = np.zeros(num_envs)  # return of each slot's episode so far
-        self.window: deque = deque(maxlen=WINDOW)  # (outcome, return); outcome 1 success, 2 collision, 3 timeout
-        self.totals = np.zeros(4, np.int64)  # episodes, successes, collisions, timeouts (whole run)
+        self.window: deque = deque(maxlen=WINDOW)  # (outcome, return); outcome: safenav.world's OUTCOME_* code
+        # Whole run: episodes at index 0, then the episodes of each outcome at its code (1 success, 2 collision,
+        # 3 timeout).
+        self.totals = np.zeros(4, np.int64)
 
     def new_stage(self, num_envs: int) -> None:
         self.running = np.zeros(num_envs)
@@ -43,6 +45,9 @@ class EpisodeStats:
 
     def update(self, data) -> None:
         """Fold one [N, T] batch in, time step by time step."""
+        # Imported here, not at the top: artifact.tracking imports this module without the simulator.
+        from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+
         reward = data["next", "reward"].reshape(data.shape).numpy().astype(np.float64)
         done = data["next", "done"].reshape(data.shape).numpy()
         success = data["next", "success"].reshape(data.shape).numpy()
@@ -50,25 +55,28 @@ class EpisodeStats:
         for t in range(data.shape[1]):
             self.running += reward[:, t]
             for k in np.flatnonzero(done[:, t]):
-                outcome = 1 if success[k, t] else 2 if collision[k, t] else 3
+                outcome = OUTCOME_SUCCESS if success[k, t] else OUTCOME_COLLISION if collision[k, t] else OUTCOME_TIMEOUT
                 self.window.append((outcome, float(self.running[k])))
                 self.totals[0] += 1
                 self.totals[outcome] += 1
                 self.running[k] = 0.0
 
     def rates(self) -> dict[str, float]:
+        from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+
         n = len(self.window)
         out = np.array([o for o, _ in self.window])
         tot = max(int(self.totals[0]), 1)
         nan = float("nan")
         return {
             "episodes": int(self.totals[0]),
-            "rolling_success": float(np.mean(out == 1)) if n else nan,
-            "rolling_collision": float(np.mean(out == 2)) if n else nan,
-            "rolling_timeout": float(np.mean(out == 3)) if n else nan,
+            "rolling_success": float(np.mean(out == OUTCOME_SUCCESS)) if n else nan,
+            "rolling_collision": float(np.mean(out == OUTCOME_COLLISION)) if n else nan,
+            "rolling_timeout": float(np.mean(out == OUTCOME_TIMEOUT)) if n else nan,
             "rolling_return": float(np.mean([r for _, r in self.window])) if n else nan,
-            "overall_success": float(self.totals[1] / tot), "overall_collision": float(self.totals[2] / tot),
-            "overall_timeout": float(self.totals[3] / tot),
+            "overall_success": float(self.totals[OUTCOME_SUCCESS] / tot),
+            "overall_collision": float(self.totals[OUTCOME_COLLISION] / tot),
+            "overall_timeout": float(self.totals[OUTCOME_TIMEOUT] / tot),
         }
 
     def state_dict(self) -> dict:
@@ -163,31 +171,3 @@ def _fmt(v: Any) -> Any:
         return f"{v:.6g}"
     return v
 
-
-def plot_metrics(runs: dict[str, str | Path], out: str | Path, *, key: str = "rolling_success") -> None:
-    """Plot `key` (default rolling success) against steps for each run's metrics.csv; stage changes dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .atomic import atomic_path
-
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    for label, path in runs.items():
-        with open(path, newline="") as f:
-            rows = [r for r in csv.DictReader(f) if r[key] not in ("", "nan")]
-        steps = [int(r["step"]) / 1e6 for r in rows]
-        ax.plot(steps, [float(r[key]) for r in rows], label=label, lw=1.2)
-        for a, b in zip(rows, rows[1:], strict=False):
-            if a["stage"] != b["stage"]:
-                ax.axvline(int(b["step"]) / 1e6, color="0.7", ls="--", lw=0.8)
-    ax.axhline(0.8, color="0.5", ls=":", lw=0.8)
-    ax.set_xlabel("environment steps (M)")
-    ax.set_ylabel(key.replace("_", " ") + " (last 100 episodes)")
-    ax.set_ylim(0, 1)
-    ax.legend(loc="lower right")
-    fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format=Path(out).suffix.lstrip(".") or "png", dpi=120)
-    plt.close(fig)
