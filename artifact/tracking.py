@@ -3,7 +3,7 @@
 Training logs its own run (safenav_recipes.train_logging), one point per PPO
 update; the evaluation and verification steps log their summaries here. All runs
 are offline unless the user's WANDB_MODE says otherwise, and absent with
-WANDB_MODE=disabled. Runs are grouped "<profile>/<method>" with job types train,
+WANDB_MODE=disabled. Runs are grouped "<profile>/<method>" with job types train, states,
 evaluate and verify, so the wandb UI shows the methods of one profile side by
 side once the runs are synced. The report reads the local files, never wandb.
 """
