@@ -46,3 +46,27 @@ def test_the_summary_reads_finished_and_running_conditions(tmp_path):
     c0 = next(line for line in text.splitlines() if line.startswith("| C0:"))
     assert "0.29M" in c0 and "E2E only, 1 of 3 seeds" in c0  # the committed paper run's seed 0 passes 80 % at 0.29M
     assert c0.count("not run") == 3 and (tmp_path / "summary.png").exists()
+
+
+def test_one_seed_per_method_compares_networks_over_episodes_and_decides_nothing_else():
+    # The committed quick folder read as if it held seed 0 only: C2 and C3 become paired comparisons
+    # of the three seed-0 networks over the same evaluation episodes; the rest have no interval.
+    from safenav_artifact.report.data import episode_collisions, load_folder
+
+    out = ROOT / "results" / "quick"
+    profile = json.loads((out / "manifest.json").read_text())["profile"] | {"train_seeds": [0]}
+    res = load_folder(out, profile)
+    claims = {c["id"]: c for c in rules.measure_claims(res)}
+    e2e, tol = (episode_collisions(out, f"{m}-s0", res.unseen) for m in ("e2e", "tol"))
+    assert len(e2e) == len(tol) == 5 * len(profile["eval_seeds"]) * profile["eval_episodes"]
+    c2 = claims["C2"]
+    assert c2["value"] == pytest.approx(100 * (e2e - tol).mean())
+    assert c2["ci95"][0] < c2["value"] < c2["ci95"][1]  # episodes differ, so the interval has width
+    assert "compares these trained networks" in c2["note"]
+    for cid in ("C0", "C1", "C4"):
+        assert claims[cid]["verdict"] == "inconclusive", cid
+        assert "no interval over training runs" in claims[cid]["note"]
+        assert "two or more training seeds" in claims[cid]["settle"]
+    # With all three seeds the same folder keeps its bootstrap over seeds.
+    full = {c["id"]: c for c in rules.measure_claims(load_folder(out, json.loads((out / "manifest.json").read_text())["profile"]))}
+    assert "compares these trained networks" not in full["C2"]["note"]

@@ -7,6 +7,11 @@ Verdicts (the same three everywhere):
 - inconclusive: neither; more seeds would narrow the interval.
 A confirmed claim whose interval also excludes the paper's effect says so in its note: the
 direction holds, the size does not.
+
+With one training seed per method there is no interval over training runs. The claims that compare
+trained networks (C2, C3) then use a paired interval over the evaluation episodes, as for the authors'
+released networks, and say that they compare these networks, not the methods; the others (C0, C1, C4,
+C5) give their value and are inconclusive.
 """
 
 from __future__ import annotations
@@ -17,14 +22,17 @@ from typing import Any
 import numpy as np
 
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2
-from .data import FolderResults
-from .statistics import bootstrap_diff, bootstrap_mean
+from .data import FolderResults, episode_collisions
+from .statistics import bootstrap_diff, bootstrap_mean, paired_episode_diff
 
 CONFIRMED, REFUTED, INCONCLUSIVE = "confirmed", "refuted", "inconclusive"
 STEPS_FACTOR = 2.0
 """"About 6M steps" is read as within a factor of two: 3M to 12M."""
 EQUIVALENCE_MARGIN = 3.0
 """"About as safe": the collision rates within 3 percentage points."""
+ONE_SEED_NETWORKS = ("one training seed per method: the interval is over the evaluation episodes, so it compares "
+                     "these trained networks, not the methods")
+ONE_SEED_NO_INTERVAL = "one training seed per method: no interval over training runs"
 
 
 def directional(lo: float, hi: float, paper_effect: float) -> str:
@@ -66,6 +74,20 @@ def _claim(cid: str, text: str, paper: str, effect: str, ci: list, verdict: str,
             "verdict": verdict, "rule": rule, "note": note}
 
 
+def collision_diff(res: FolderResults, a: str, b: str) -> tuple[float, float, float, str]:
+    """Unseen-room collision rate of method a minus method b (pp), its 95 % interval and a note.
+
+    Over training seeds (a bootstrap) where each method has two or more; over the paired evaluation
+    episodes of the one network each where it has one.
+    """
+    if len(res.profile["train_seeds"]) < 2:
+        eff, lo, hi = paired_episode_diff(*(np.concatenate([episode_collisions(res.out, run, res.unseen)
+                                                            for run in res.runs(m)]) for m in (a, b)))
+        return eff, lo, hi, ONE_SEED_NETWORKS
+    eff, lo, hi = bootstrap_diff(100 * res.unseen_mean("collision_rate", a), 100 * res.unseen_mean("collision_rate", b))
+    return eff, lo, hi, ""
+
+
 def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
     """C0..C4 for the methods this folder holds."""
     methods = res.methods
@@ -82,24 +104,22 @@ def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
     unseen = res.unseen
     if {"e2e", "tol"} <= set(methods):
         paper = paper_unseen_gain("tol", unseen)
-        eff, lo, hi = bootstrap_diff(100 * res.unseen_mean("collision_rate", "e2e"),
-                                     100 * res.unseen_mean("collision_rate", "tol"))
+        eff, lo, hi, scope = collision_diff(res, "e2e", "tol")
         verdict = directional(lo, hi, paper)
         claims.append(_claim(
             "C2", "ToL collides less than E2E in the unseen rooms",
             f"E2E - ToL = {paper:.1f} pp (Table 1, mean of the unseen rooms)",
             f"E2E - ToL = {eff:.1f} pp", [lo, hi], verdict,
             f"interval above 0: confirmed; below the paper's {paper:.1f} pp: refuted", eff,
-            _size_note(verdict, hi, paper)) | {"paper_effect": paper})
+            "; ".join(filter(None, [scope, _size_note(verdict, hi, paper)]))) | {"paper_effect": paper})
     if {"e2e", "ft"} <= set(methods):
         paper = paper_unseen_gain("ft", unseen)
-        eff, lo, hi = bootstrap_diff(100 * res.unseen_mean("collision_rate", "e2e"),
-                                     100 * res.unseen_mean("collision_rate", "ft"))
+        eff, lo, hi, scope = collision_diff(res, "e2e", "ft")
         m = EQUIVALENCE_MARGIN
         claims.append(_claim(
             "C3", f"FT is about as safe as E2E in the unseen rooms (within {m:.0f} pp)",
             f"E2E - FT = {paper:.1f} pp (Table 1, mean of the unseen rooms)", f"E2E - FT = {eff:.1f} pp", [lo, hi],
-            within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff))
+            within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff, scope))
     if {"tol", "ft", "e2e"} <= set(methods):
         claims.append(_order_claim(res, "estimate"))
         rows = [r for run in res.verify for r in res.verify[run]]
@@ -107,6 +127,10 @@ def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
             claims.append(_order_claim(res, "realizable"))
     n = len(res.profile["train_seeds"])
     for c in claims:
+        if n < 2 and c["id"] not in ("C2", "C3"):
+            # One run per method: the bootstrap's zero-width interval would decide from a single run.
+            c["verdict"], c["ci95"] = INCONCLUSIVE, ([[math.nan] * 2] * 2 if c["id"] in ("C4", "C5") else [math.nan] * 2)
+            c["note"] = "; ".join(filter(None, [ONE_SEED_NO_INTERVAL, c["note"]]))
         c["settle"] = what_would_settle(c, n)
     return claims
 
@@ -119,6 +143,8 @@ def what_would_settle(claim: dict[str, Any], n_seeds: int) -> str:
     """
     if claim["verdict"] != INCONCLUSIVE:
         return ""
+    if n_seeds < 2:
+        return "two or more training seeds per method, for an interval over training runs"
     ci, value = claim["ci95"], claim["value"]
     if ci and isinstance(ci[0], list):
         return "more training seeds, until each difference's interval excludes zero or the paper's difference"

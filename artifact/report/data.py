@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from ..steps import run_name
 
@@ -102,3 +103,11 @@ def read_metrics(path: Path) -> dict[str, np.ndarray]:
         rows = list(csv.DictReader(f))
     return {key: np.array([float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows])
             for key in CURVE_KEYS}
+
+
+def episode_collisions(out: Path, run: str, rooms: list[str]) -> np.ndarray:
+    """eval/<run>/episodes.parquet as 0/1 collisions, ordered by (room, seed, episode) so that runs line up."""
+    t = pq.read_table(Path(out) / "eval" / run / "episodes.parquet",
+                      columns=["room", "seed", "episode", "outcome"]).to_pylist()
+    rows = sorted((r for r in t if r["room"] in rooms), key=lambda r: (rooms.index(r["room"]), r["seed"], r["episode"]))
+    return np.array([r["outcome"] == "collision" for r in rows], float)

@@ -12,14 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pyarrow.parquet as pq
-from scipy import stats
-
 from safenav_recipes.atomic import write_json
 
 from . import claims as rules
-from .statistics import CONFIDENCE
+from .data import episode_collisions
+from .statistics import paired_episode_diff
 
 METHODS = ("e2e", "tol", "ft")
 CLAIMS_FILE = "authors_claims.json"
@@ -39,38 +36,21 @@ def present(out: Path) -> bool:
     return all((Path(out) / "eval" / run_name(m) / "episodes.parquet").exists() for m in METHODS)
 
 
-def _collisions(out: Path, method: str, rooms: list[str]) -> np.ndarray:
-    """0/1 per episode, ordered by (room, seed, episode) so the three networks line up."""
-    t = pq.read_table(Path(out) / "eval" / run_name(method) / "episodes.parquet",
-                      columns=["room", "seed", "episode", "outcome"]).to_pylist()
-    rows = sorted((r for r in t if r["room"] in rooms), key=lambda r: (rooms.index(r["room"]), r["seed"], r["episode"]))
-    return np.array([r["outcome"] == "collision" for r in rows], float)
-
-
-def paired_diff(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """mean(a - b) over paired episodes, in pp, with a 95 % t interval (thousands of episodes: the CLT holds)."""
-    d = 100 * (a - b)
-    if np.ptp(d) == 0:
-        return float(d.mean()), float(d.mean()), float(d.mean())
-    ci = stats.ttest_1samp(d, 0.0).confidence_interval(CONFIDENCE)
-    return float(d.mean()), float(ci.low), float(ci.high)
-
-
 def measure_reference_claims(out: Path, unseen: list[str]) -> list[dict[str, Any]]:
     """C2 and C3 for the authors' three networks, written to tables/authors_claims.json."""
-    coll = {m: _collisions(out, m, unseen) for m in METHODS}
+    coll = {m: episode_collisions(out, run_name(m), unseen) for m in METHODS}
     if len({len(v) for v in coll.values()}) != 1:
         raise ValueError(f"{out}: the authors' networks were not evaluated on the same episodes")
     claims = []
     paper = rules.paper_unseen_gain("tol", unseen)
-    eff, lo, hi = paired_diff(coll["e2e"], coll["tol"])
+    eff, lo, hi = paired_episode_diff(coll["e2e"], coll["tol"])
     verdict = rules.directional(lo, hi, paper)
     claims.append({"id": "C2", "claim": "ToL collides less than E2E in the unseen rooms (the released networks)",
                    "paper": f"E2E - ToL = {paper:.1f} pp", "effect": f"E2E - ToL = {eff:.1f} pp", "value": eff,
                    "ci95": [lo, hi], "verdict": verdict, "paper_effect": paper,
                    "rule": "paired t interval over episodes; interval above 0: confirmed; below the paper's effect: "
                            "refuted", "note": "one network per method: the interval is over episodes only"})
-    eff, lo, hi = paired_diff(coll["e2e"], coll["ft"])
+    eff, lo, hi = paired_episode_diff(coll["e2e"], coll["ft"])
     m = rules.EQUIVALENCE_MARGIN
     claims.append({"id": "C3", "claim": "FT is about as safe as E2E in the unseen rooms (the released networks)",
                    "paper": f"E2E - FT = {rules.paper_unseen_gain('ft', unseen):.1f} pp",

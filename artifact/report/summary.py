@@ -45,7 +45,7 @@ CONDITIONS = (
     Condition("paper preset, progress per metre", "paper"),
     Condition("paper preset, progress per normalised distance", "paper-normalised"),
     Condition("released preset (the build's world)", "released"),
-    Condition("the authors' learner, released preset", "authors"),
+    Condition("the authors' learner, released preset, one seed per method", "authors"),
 )
 
 CLAIM_TITLES = {
@@ -148,7 +148,10 @@ def _figure(root: Path, found: dict[str, dict | None]) -> None:
                 continue
             ci = claim["ci95"][part] if part is not None else claim["ci95"]
             value = _value(claim, part)
-            if value is None or ci[0] is None:
+            if value is None:
+                continue
+            if ci[0] is None:  # one run: a value without an interval, drawn hollow
+                ax.plot([value], [y], "o", mfc="none", color="k")
                 continue
             ax.errorbar([value], [y], xerr=[[value - ci[0]], [ci[1] - value]], fmt="o", color="k", capsize=3)
         ax.axvline(paper, color="#d62728", ls="--", lw=1, label="the paper")
