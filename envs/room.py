@@ -1,4 +1,4 @@
-"""Rooms as data: `RoomSpec` is one room file (envs/rooms/*.toml), validated on load.
+"""Rooms as data: `RoomSpec` is one room file (envs/rooms/*.toml, package data), validated on load.
 
 Every consumer of a room's geometry (the SAPIEN scene, the fast lidar, the spawn
 rule, the shortest-path grid, the difficulty statistics) reads it from here.
@@ -11,6 +11,8 @@ import math
 import tomllib
 from dataclasses import dataclass, fields
 from functools import cached_property
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import numpy as np
@@ -18,11 +20,14 @@ import shapely
 from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
-ROOMS_DIR = Path(__file__).parent / "rooms"
+from .robots import RB_KAIROS
 
-# The robot's collider footprint (RB-Kairos in the build): width x length, metres.
-ROBOT_WIDTH = 0.7058
-ROBOT_LENGTH = 0.9294
+ROOMS_DIR: Traversable = resources.files(__package__) / "rooms"
+"""The shipped room files, as package data."""
+
+# The collider footprint the spawn rule, the goal test and the path grid use: width x length, metres.
+ROBOT_WIDTH = RB_KAIROS.width
+ROBOT_LENGTH = RB_KAIROS.length
 
 
 class RoomFileError(ValueError):
@@ -229,10 +234,21 @@ def _numbers(value, n: int, field: str, path: Path, positive: bool = False) -> t
     return tuple(float(v) for v in value)
 
 
+def _required(data: dict, key: str, n: int, where: str, path: Path, positive: bool = False) -> tuple[float, ...]:
+    """The `n` numbers of the required field `where` + `key`."""
+    return _numbers(_field(data, key, where, path), n, where + key, path, positive)
+
+
+def _entries(data: dict, kind: str):
+    """(name, field prefix, table) of each [[box]] or [[sphere]] of a room file; unnamed ones are numbered."""
+    for i, entry in enumerate(data.get(kind, [])):
+        yield str(entry.get("name", f"{kind} {i}")), f"{kind}[{i}].", entry
+
+
 _KNOWN_KEYS = {"name", "role", "walls", "spawn", "goal", "box", "sphere"}
 
 
-def parse_room(data: dict, path: Path) -> RoomSpec:
+def parse_room(data: dict, path: Path | Traversable) -> RoomSpec:
     """Validate a room file's parsed contents and build its `RoomSpec`."""
     unknown = set(data) - _KNOWN_KEYS
     if unknown:
@@ -244,9 +260,9 @@ def parse_room(data: dict, path: Path) -> RoomSpec:
     if role not in ("train", "test"):
         raise RoomFileError(f"{path}: field role must be 'train' or 'test', got {role!r}")
     walls = _field(data, "walls", "", path)
-    interior = _numbers(_field(walls, "interior", "walls.", path), 2, "walls.interior", path, positive=True)
-    thickness = _numbers(_field(walls, "thickness", "walls.", path), 1, "walls.thickness", path, True)[0]
-    height = _numbers(_field(walls, "height", "walls.", path), 1, "walls.height", path, True)[0]
+    interior = _required(walls, "interior", 2, "walls.", path, positive=True)
+    thickness = _required(walls, "thickness", 1, "walls.", path, positive=True)[0]
+    height = _required(walls, "height", 1, "walls.", path, positive=True)[0]
     spawn = _field(data, "spawn", "", path)
     grid = _field(spawn, "grid", "spawn.", path)
     if not (isinstance(grid, list) and len(grid) == 2 and all(isinstance(g, int) for g in grid) and grid[0] <= grid[1]):
@@ -261,26 +277,20 @@ def parse_room(data: dict, path: Path) -> RoomSpec:
             f"{-hx:g} < x < {hx:g} and {-hy:g} < y < {hy:g}"
         )
     goal = _field(data, "goal", "", path)
-    goal_size = _numbers(_field(goal, "size", "goal.", path), 2, "goal.size", path, positive=True)
+    goal_size = _required(goal, "size", 2, "goal.", path, positive=True)
 
-    boxes = []
-    for i, b in enumerate(data.get("box", [])):
-        where = f"box[{i}]."
-        boxes.append(Box(
-            name=str(b.get("name", f"box {i}")),
-            center=_numbers(_field(b, "center", where, path), 2, where + "center", path),
-            size=_numbers(_field(b, "size", where, path), 2, where + "size", path, positive=True),
-            yaw_deg=_numbers(b.get("yaw_deg", 0.0), 1, where + "yaw_deg", path)[0],
-            height=_numbers(_field(b, "height", where, path), 1, where + "height", path, positive=True)[0],
-        ))
-    spheres = []
-    for i, s in enumerate(data.get("sphere", [])):
-        where = f"sphere[{i}]."
-        spheres.append(Sphere(
-            name=str(s.get("name", f"sphere {i}")),
-            center=_numbers(_field(s, "center", where, path), 3, where + "center", path),
-            radius=_numbers(_field(s, "radius", where, path), 1, where + "radius", path, positive=True)[0],
-        ))
+    boxes = [Box(
+        name=name,
+        center=_required(b, "center", 2, where, path),
+        size=_required(b, "size", 2, where, path, positive=True),
+        yaw_deg=_numbers(b.get("yaw_deg", 0.0), 1, where + "yaw_deg", path)[0],
+        height=_required(b, "height", 1, where, path, positive=True)[0],
+    ) for name, where, b in _entries(data, "box")]
+    spheres = [Sphere(
+        name=name,
+        center=_required(s, "center", 3, where, path),
+        radius=_required(s, "radius", 1, where, path, positive=True)[0],
+    ) for name, where, s in _entries(data, "sphere")]
 
     room = RoomSpec(
         name=str(name), role=role, interior=interior, wall_thickness=thickness, wall_height=height,
@@ -300,9 +310,10 @@ def parse_room(data: dict, path: Path) -> RoomSpec:
     return room
 
 
-def load_room(path: str | Path) -> RoomSpec:
-    """Read and validate a room file."""
-    path = Path(path)
+def load_room(path: str | Path | Traversable) -> RoomSpec:
+    """Read and validate a room file (a path, or a shipped room's package-data file)."""
+    if isinstance(path, str):
+        path = Path(path)
     try:
         text = path.read_text()
     except FileNotFoundError:
@@ -317,7 +328,7 @@ def load_room(path: str | Path) -> RoomSpec:
 def room_names() -> list[str]:
     """The rooms shipped with the project, in the paper's order."""
     order = ["baseEnv", "intEnv", "finalEnv", "envTest1", "envTest2", "envTest3", "envTest4", "envTest5"]
-    found = sorted(p.stem for p in ROOMS_DIR.glob("*.toml"))
+    found = sorted(f.name.removesuffix(".toml") for f in ROOMS_DIR.iterdir() if f.name.endswith(".toml"))
     return [n for n in order if n in found] + [n for n in found if n not in order]
 
 
@@ -327,15 +338,15 @@ def get_room(name_or_path: str | Path) -> RoomSpec:
     if p.suffix == ".toml":
         return load_room(p)
     candidate = ROOMS_DIR / f"{name_or_path}.toml"
-    if not candidate.exists():
+    if not candidate.is_file():
         raise RoomFileError(f"unknown room {str(name_or_path)!r}; known rooms: {room_names()}")
-    return _cached_room(str(candidate))
+    return _cached_room(candidate)
 
 
 _CACHE: dict[str, RoomSpec] = {}
 
 
-def _cached_room(path: str) -> RoomSpec:
-    if path not in _CACHE:
-        _CACHE[path] = load_room(path)
-    return _CACHE[path]
+def _cached_room(file: Traversable) -> RoomSpec:
+    if str(file) not in _CACHE:
+        _CACHE[str(file)] = load_room(file)
+    return _CACHE[str(file)]

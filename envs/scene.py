@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 
@@ -20,14 +20,13 @@ warnings.filterwarnings("ignore", module="sapien._vulkan_tricks")
 import sapien  # noqa: E402
 import sapien.physx as px  # noqa: E402
 
+from .robots import RB_KAIROS  # noqa: E402
 from .room import RoomSpec  # noqa: E402
 
-URDF_PATH = Path(__file__).parent / "rb_kairos.urdf"
 # Smallest distance between slot origins, m. The shipped rooms (52 m outside, 15 m beams) need 67 m;
 # every world whose rooms fit keeps exactly this spacing, so their slots sit where they always did.
 SLOT_SPACING = 80.0
-LIDAR_HEIGHT = 0.58  # m above the floor (the build's 0.59 m mount on a root that sinks 0.07 m)
-_DRIVE_DAMPING = 1e6  # joint velocity drives: stiff enough to track a target within one step
+LIDAR_HEIGHT = RB_KAIROS.lidar_height  # m above the floor
 
 
 @dataclass
@@ -80,18 +79,19 @@ class RoomScene:
     def _build_robot(self, k: int, origin: np.ndarray) -> px.PhysxArticulation:
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
-        loader.name = f"slot{k}/rb_kairos"
-        robot = loader.load(str(URDF_PATH))
+        loader.name = f"slot{k}/{RB_KAIROS.name}"
+        with resources.as_file(RB_KAIROS.urdf_file()) as urdf:
+            robot = loader.load(str(urdf))
         robot.set_root_pose(sapien.Pose(origin))
         for j in robot.get_active_joints():
-            # Zero joint friction, or yaw runs about 0.03 rad/s slow.
-            j.set_drive_properties(stiffness=0.0, damping=_DRIVE_DAMPING, force_limit=1e12)
-            j.set_friction(0.0)
+            j.set_drive_properties(stiffness=0.0, damping=RB_KAIROS.drive_damping,
+                                   force_limit=RB_KAIROS.drive_force_limit)
+            j.set_friction(RB_KAIROS.joint_friction)
         return robot
 
     def slot_of_entity(self, entity) -> int | None:
         name = entity.name
-        if not name.startswith("slot") or "rb_kairos" in name:
+        if not name.startswith("slot") or RB_KAIROS.name in name:
             return None
         return int(name[4:].split("/", 1)[0])
 
