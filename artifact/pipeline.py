@@ -68,7 +68,11 @@ def canonical_hash(data: Any) -> str:
 
 def code_version() -> str:
     """The git commit of the artifact (with "+dirty" when the tree has changes), or "unknown"."""
-    root = Path(__file__).resolve().parents[1]
+    here = Path(__file__).resolve()
+    root = here.parents[1]
+    # Only a source checkout has a commit: an installed package's folder may sit inside another repository.
+    if here.parent.name != "artifact" or not (root / "pyproject.toml").is_file():
+        return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                                 check=True).stdout.strip()

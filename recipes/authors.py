@@ -1,6 +1,6 @@
 """The authors' released networks as reference policies: `authors:e2e`, `authors:tol`, `authors:ft`.
 
-The files live in `authors_nets/` beside this module (README and MIT licence there). Each is a plain
+The files live in `authors_nets/` beside this module, as package data (README and MIT licence there). Each is a plain
 torch state dict of the authors' ActorCritic; only the actor is used here, as a `policy.mlp` network
 in the `released` layout whose outputs are the logits of the authors' softmax.
 """
@@ -8,6 +8,7 @@ in the `released` layout whose outputs are the logits of the authors' softmax.
 from __future__ import annotations
 
 import hashlib
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,9 @@ from .checkpoint import CheckpointError
 from .policy import mlp
 
 PREFIX = "authors:"
-DATA_DIR = Path(__file__).resolve().parent / "authors_nets"
+# setuptools installs this package as plain files, so the folder importlib.resources finds is a
+# pathlib.Path: model_file hands the networks to code that opens paths (and onnx checks suffixes).
+DATA_DIR: Path = resources.files(__package__) / "authors_nets"
 PRESET = "released"
 """The layout the networks were trained in: the build's observation and action order."""
 

@@ -19,9 +19,12 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
-CURRICULA_DIR = Path(__file__).parent / "curricula"
+CURRICULA_DIR: Traversable = resources.files(__package__) / "curricula"
+"""The shipped curricula (e2e, tol, ft, tol-authors), as package data."""
 METHODS = ("e2e", "tol", "ft", "tol-authors")
 PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
 """Budget scale per profile."""
@@ -75,7 +78,7 @@ class Curriculum:
                                               for s in self.stages]}
 
 
-def curriculum_path(method_or_path: str) -> Path:
+def curriculum_path(method_or_path: str) -> Path | Traversable:
     """The file of a shipped method ("e2e", "tol", "ft") or a user's .toml path."""
     if method_or_path in METHODS:
         return CURRICULA_DIR / f"{method_or_path}.toml"

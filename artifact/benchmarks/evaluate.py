@@ -1,8 +1,9 @@
 """Evaluation speed: one checkpoint in the six test rooms, episodes and environment steps per second.
 
 Without --checkpoint it evaluates the committed paper run's E2E seed-0 model (its best checkpoint,
-the one the paper pipeline tests), so the load is a trained policy's, as in the paper's evaluation;
-where that file is missing, an untrained seeded actor (long episodes: a pessimistic load). The
+the one the paper pipeline tests; read from results/paper under the working directory, as in a
+checkout), so the load is a trained policy's, as in the paper's evaluation; where that file is
+missing, an untrained seeded actor (long episodes: a pessimistic load). The
 projection to the paper's 162,000 episodes is made from the measured episode rate, start-up and
 each world's tail included; it is pessimistic for the paper run in one more way: every episode
 here computes its shortest path, while the paper's nine checkpoints share their episodes' paths.
@@ -20,7 +21,7 @@ PAPER_EPISODES = 3 * 3 * 6 * 3 * 1000  # methods x training seeds x rooms x eval
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None,
-                   help="checkpoint to evaluate (default: results/paper's e2e-s0 best model, else an untrained actor)")
+                   help="checkpoint to evaluate (default: ./results/paper's e2e-s0 best model, else an untrained actor)")
     p.add_argument("--episodes", type=int, default=500, help="episodes per room and seed (default 500)")
     p.add_argument("--seeds", default="0,1", help="comma-separated evaluation seeds (default 0,1)")
     p.add_argument("--num-envs", type=int, default=64, help="room slots per world (default 64)")
@@ -45,11 +46,12 @@ def _untrained_checkpoint(folder: Path) -> Path:
 
 
 def _paper_checkpoint() -> Path | None:
-    """The committed paper run's E2E seed-0 best checkpoint, if this is a checkout that has it."""
+    """The committed paper run's E2E seed-0 best checkpoint, if the working directory holds results/paper
+    (a checkout does; an installed package ships no results)."""
     from safenav_artifact.steps import _best_checkpoints
 
     try:
-        path = _best_checkpoints(Path(__file__).resolve().parents[2] / "results" / "paper", "e2e-s0", 1)[0]
+        path = _best_checkpoints(Path("results") / "paper", "e2e-s0", 1)[0]
     except (OSError, ValueError, RuntimeError):
         return None
     return path if path.is_file() else None

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 from safenav.preset import Preset
@@ -18,7 +20,8 @@ from safenav.preset import Preset
 from .errors import VerificationInputError
 from .spec import CompiledProperty
 
-DEFAULT_FILE = Path(__file__).with_name("properties") / "theta.toml"
+DEFAULT_FILE: Traversable = resources.files(__package__) / "properties" / "theta.toml"
+"""The paper's Theta0..Theta4, as package data."""
 GROUPS = ("straight", "left", "right", "back")
 
 
