@@ -10,9 +10,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .preset import PRESETS, Preset, get_preset
-from .room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec, get_room
-from .scene import LIDAR_HEIGHT
+from .preset import PAPER, PRESETS, Preset, get_preset
+from .robots import RB_KAIROS
+from .room import RoomSpec, get_room
 from .spawn import Spawn
 from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
 
@@ -22,6 +22,11 @@ def positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def _frames_per_second(preset: Preset) -> int:
+    """`render_fps`: one frame per step of `preset`."""
+    return round(1.0 / preset.control_period)
 
 
 class SafeNavEnv(gym.Env):
@@ -60,9 +65,15 @@ class SafeNavEnv(gym.Env):
 
     ## Rewards
 
-    On reaching the goal, the reach reward; on a collision, the crash reward;
-    otherwise psi x (d_prev - d), the decrease of the straight-line distance d (m)
-    from the robot's centre to the goal's centre over the step.
+    A step pays the reach reward when the robot reaches the goal, the crash reward on a
+    collision (either instead of the progress term), otherwise the progress term
+    psi x (d_prev - d): the decrease over the step of d, the straight-line distance from
+    the robot's centre to the goal's centre. The preset's `Reward.progress_unit` says
+    what d is measured in, so one psi pays differently per metre:
+
+    - "metre": d in metres.
+    - "normalised": d = distance / the sensor's goal distance scale, the observation's
+      distance input before clipping (what the authors' training scripts use).
 
     {rewards}
 
@@ -82,6 +93,10 @@ class SafeNavEnv(gym.Env):
     2. Termination (collision): the robot touches a wall or a box, or a sphere
        where the preset counts spheres as collisions (see above).
     3. Truncation: the step limit, `max_steps` (see above), is reached.
+
+    Outcomes are exclusive: a step with a contact that also touches the goal tile ends as
+    a collision (safety first), and a step that succeeds or collides on the step limit
+    ends as that termination, not as a truncation.
 
     A step after the episode ended, or before the first `reset()`, raises RuntimeError.
 
@@ -105,8 +120,9 @@ class SafeNavEnv(gym.Env):
     - `lidar`: "fast" (a compiled caster over the room's shapes) or "physx" (one PhysX
       raycast per beam, the reference it is tested against).
     - `render_mode`: None or "rgb_array" (a top-down picture of the room, the robot,
-      its beams and the goal). `metadata["render_fps"]` is one frame per step:
-      {render_fps}.
+      its beams and the goal). `metadata["render_fps"]` is one frame per step, so each
+      env sets it from its preset's control period: {render_fps}.
+      The class attribute holds the default preset's (`paper`).
 
     `close()` releases the scene; a step, reset or render after it raises RuntimeError.
     `copy.deepcopy(env)` and `pickle` rebuild the env from its constructor arguments
@@ -118,10 +134,11 @@ class SafeNavEnv(gym.Env):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. The `preset` argument changes the observation, actions and
+      reward within v0: results compare only within one preset.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": _frames_per_second(PAPER)}
 
     def __init__(self, room: str | RoomSpec = "finalEnv", preset: str | Preset = "paper",
                  render_mode: str | None = None, lidar: str = "fast", max_steps: int | None = None):
@@ -200,10 +217,6 @@ class SafeNavEnv(gym.Env):
                          beams=(world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range)
 
 
-def _frames_per_second(preset: Preset) -> int:
-    return round(1.0 / preset.control_period)
-
-
 # -- the preset-dependent parts of the class docstring, written from the presets themselves ---------
 
 
@@ -251,9 +264,9 @@ def _doc_observations(p: Preset) -> str:
 def _doc_rewards(p: Preset) -> str:
     r = p.reward
     spheres = "end the episode as collisions" if p.spheres_end_episode else "stop the robot but end nothing"
-    unit = "metre" if r.progress_unit == "metre" else f"distance / {_g(p.sensor.goal_distance_scale)} m"
+    d = "d in metres" if r.progress_unit == "metre" else f"d = distance / {_g(p.sensor.goal_distance_scale)} m"
     return (f"- `{p.name}`: reach {_g(r.reach)}, crash {_g(r.crash)}, progress = {_g(p.progress_per_metre)} per "
-            f"metre (psi = {_g(r.progress_scale)} per unit of {unit}); "
+            f"metre (unit \"{r.progress_unit}\": psi = {_g(r.progress_scale)}, {d}); "
             f"spheres {spheres}; step limit {p.max_steps} steps ({_g(p.max_steps * p.control_period)} s).")
 
 
@@ -261,18 +274,19 @@ def _indent(text: str) -> str:
     return text.replace("\n", "\n    ").replace("\n    \n", "\n\n")
 
 
-def _presets_doc(part) -> str:
-    return _indent("\n\n".join(part(p) for p in PRESETS.values()))
+def _presets_doc(part, sep: str = "\n\n") -> str:
+    return _indent(sep.join(part(p) for p in PRESETS.values()))
 
 
 SafeNavEnv.__doc__ = SafeNavEnv.__doc__.format(
-    lidar_height=_g(LIDAR_HEIGHT),
-    robot_size=f"{ROBOT_WIDTH:.3f} x {ROBOT_LENGTH:.3f}",
+    lidar_height=_g(RB_KAIROS.lidar_height),
+    robot_size=f"{RB_KAIROS.width:.3f} x {RB_KAIROS.length:.3f}",
     n_actions=" or ".join(sorted({str(p.n_actions) for p in PRESETS.values()})),
     obs_size=" or ".join(sorted({str(p.sensor.obs_size) for p in PRESETS.values()})),
     preset_names=", ".join(f"`{name}`" for name in PRESETS),
     actions=_presets_doc(_doc_actions),
     observations=_presets_doc(_doc_observations),
-    rewards=_indent("\n".join(_doc_rewards(p) for p in PRESETS.values())),
-    render_fps=", ".join(f"{_frames_per_second(p)} for `{p.name}`" for p in PRESETS.values()),
+    rewards=_presets_doc(_doc_rewards, sep="\n"),
+    render_fps=", ".join(f"{_frames_per_second(p)} for `{p.name}` ({_g(p.control_period)} s steps)"
+                         for p in PRESETS.values()),
 )
