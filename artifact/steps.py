@@ -72,6 +72,7 @@ def build_steps(profile: Profile) -> list[Step]:
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
                 "estimate_seed": 0}, kind="remote"))
             steps.append(_states_step(profile, name, {"model": f"authors:{method}", "models": 1}, ()))
+            steps.append(_readings_step(profile, name, f"authors:{method}"))
     every = tuple(s.id for s in steps)
     steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every))
     return steps
@@ -84,6 +85,17 @@ def _states_step(profile: Profile, run: str, which: dict[str, Any], deps: tuple[
         "run": run, **which, "confidence": profile.verify_confidence, "rooms": list(profile.eval_rooms),
         "realizable_states": profile.realizable_states, "certify_states": profile.certify_states,
         "realizable_seed": 0}, deps=deps, kind="remote")
+
+
+def _readings_step(profile: Profile, run: str, model: str) -> Step:
+    """The paper's Theta0 as printed (its indices on the network's own layout) and every property with the
+    hit flags at their 0/1 values: a step of its own, beside the box verification, whose record it leaves as it was."""
+    from safenav_recipes.verification.index_form import load_index_properties
+
+    return Step(f"readings/{run}", "safenav_artifact.steps:readings_step", {
+        "run": run, "model": model, "literal": [p.as_dict() for p in load_index_properties()],
+        "half_width": profile.verify_half_width, "confidence": profile.verify_confidence,
+        "estimate_seed": 0}, kind="remote")
 
 
 # -- train ----------------------------------------------------------------------
@@ -188,6 +200,64 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     log_step_summary(out, "verify", method, seed, config, metrics, group=pipeline_group(out, method))
     target = out / "verify" / f"{config['run']}.json"
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
+    return {"file": str(target.relative_to(out))}
+
+
+def readings_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+    """Two readings of the properties beside the box verification: the literal Theta0 (index form) over its
+    box, with max(forbidden) < max(allowed) and with the stricter max(forbidden) < min(allowed); and the
+    literal Theta0 and the by-meaning Theta0..Theta4 with the hit flags at valid 0/1 combinations."""
+    import torch
+
+    from safenav.preset import get_preset
+    from safenav_recipes.atomic import write_json
+    from safenav_recipes.checkpoint import load_actor
+    from safenav_recipes.verification import EstimateConfig, compile_properties, from_torch, violation_rates
+    from safenav_recipes.verification.flags import flag_valid_rates
+    from safenav_recipes.verification.index_form import (
+        IndexProperty,
+        InputRange,
+        compile_index_property,
+        describe_inputs,
+        every_allowed_above,
+    )
+
+    torch.set_num_threads(1)
+    actor, meta = load_actor(config["model"])
+    net, preset = from_torch(actor), get_preset(meta["preset"])
+    literal = [compile_index_property(IndexProperty(d["name"], d["description"],
+                                                    tuple(InputRange(*r) for r in d["inputs"]),
+                                                    tuple(d["allowed"]), tuple(d["forbidden"])), preset)
+               for d in config["literal"]]
+    meaning = list(compile_properties(preset))
+    cfg = EstimateConfig(half_width=config["half_width"], confidence=config["confidence"],
+                         seed=config["estimate_seed"])
+    rows = []
+
+    def add(name: str, reading: str, inputs: str, comparison: str, est) -> None:
+        rows.append({"property": name, "reading": reading, "inputs": inputs, "comparison": comparison,
+                     "estimate": est.rate, "estimate_low": est.low, "estimate_high": est.high,
+                     "samples": est.samples})
+
+    box = violation_rates(net, [*literal, *(every_allowed_above(p) for p in literal)], cfg)
+    for p, est in zip(literal, box[: len(literal)], strict=True):
+        add(p.name, "literal", "box", "max", est)
+    for p, est in zip(literal, box[len(literal):], strict=True):
+        add(p.name, "literal", "box", "min", est)
+    flags = flag_valid_rates(net, [*literal, *meaning], preset, cfg)
+    for k, (p, est) in enumerate(zip([*literal, *meaning], flags, strict=True)):
+        add(p.name, "literal" if k < len(literal) else "meaning", "flags", "max", est)
+    domain = preset.sensor.obs_bounds()
+    compiled = [{"name": p.name, "prove_form": p.prove_notation(),
+                 "bounded": {f"x{i}": [p.lower[i], p.upper[i]] for i in range(len(p.lower))
+                             if (p.lower[i], p.upper[i]) != (domain[0][i], domain[1][i])},
+                 "inputs": describe_inputs(preset, [i for i in range(len(p.lower))
+                                                    if (p.lower[i], p.upper[i]) != (domain[0][i], domain[1][i])]),
+                 "allowed": [preset.actions[j].name for j in p.allowed_idx],
+                 "forbidden": [preset.actions[j].name for j in p.forbidden_idx]} for p in literal]
+    target = out / "verify" / f"{config['run']}-readings.json"
+    write_json(target, {"run": config["run"], "model": config["model"], "preset": preset.name,
+                        "confidence": config["confidence"], "literal": compiled, "rows": rows})
     return {"file": str(target.relative_to(out))}
 
 

@@ -17,7 +17,17 @@ from . import claims as claim_rules
 from .data import FolderResults, load_folder
 from .figures import testing_figure, training_figure
 from .reference_policies import measure_reference_claims
-from .tables import PROPERTIES, table1, table2
+from .tables import (
+    NEAR_SDS,
+    PROPERTIES,
+    READING_NAMES,
+    READINGS,
+    readings_layouts,
+    readings_present,
+    table1,
+    table2,
+    table2_readings,
+)
 
 CLAIMS_FILE = "claims.json"
 """tables/claims.json: the claims of one folder, read by the summary across folders."""
@@ -28,12 +38,13 @@ def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     res = load_folder(Path(out), profile)
     t1 = table1(res)
     t2 = table2(res)
+    readings = table2_readings(res, t2) if res.reference and readings_present(res.out) else None
     training_figure(res, _stage_rooms(res))
     testing_figure(res)
     claims = claim_rules.measure_claims(res)
     reference = measure_reference_claims(res.out, res.unseen) if res.reference else []
     write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims)})
-    _write_markdown(res, t1, t2, claims, _observations(res, t2), reference)
+    _write_markdown(res, t1, t2, claims, _observations(res, t2), reference, readings)
     listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
                for k in ("tables", "figures")}
     return {**listing, "claims": claims}
@@ -100,7 +111,7 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
     return out
 
 
-def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference) -> None:
+def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference, readings=None) -> None:
     profile, out = res.profile, res.out
     n_seeds = len(profile["train_seeds"])
     lines = [
@@ -161,6 +172,7 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference)
               "spawn rule) that meet the property's precondition; the certified share is over the first "
               f"{profile.get('certify_states', 1_000)} of them (CROWN on each state's L-infinity ball; "
               "docs/verification.md).", "",
+              *(_readings_section(out, readings) if readings else []),
               "## Figures", "", "![training](figures/training.png)", "",
               "Training: rolling success in the room of each stage, median over seeds, band = min..max.", "",
               "![testing](figures/testing.png)", ""]
@@ -176,6 +188,102 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference)
     lines += ["How this artifact's world and learner differ from the paper's text and the authors' code: "
               "docs/fidelity.md.", ""]
     write_text(out / "REPORT.md", "\n".join(lines))
+
+
+def _readings_section(out: Path, r: dict[str, Any]) -> list[str]:
+    """Table 2 of the authors' networks under both readings, and what the numbers say about them."""
+    from ..paper_numbers import TABLE2
+
+    lay = readings_layouts()
+    rel, pap = lay["released"], lay["paper"]
+    lit = r["compiled"][0]
+    rates = r["rates"]
+    methods = ("tol", "e2e", "ft")
+
+    def listing(names: list[str]) -> str:
+        return ", ".join(names)
+
+    flag_entries = [d.split(":")[0] for d in lit["inputs"] if "flag" in d]
+    flag_rays = _admitted_flag_kinds(lit)
+    lines = ["### The authors' networks under both readings of the properties", "",
+             (out / "tables" / "table2_readings.md").read_text(), "",
+             f"The literal reading applies the paper's indices to the build's layout as they stand. There x9..x18 "
+             f"are not the left rays: {listing(lit['inputs'])}. Its outputs read {lit['prove_form']}: "
+             f"{listing(lit['forbidden'])} must lose to {listing(lit['allowed'])}. The by-meaning Theta0 bounds "
+             f"the ranges of the beams at {listing(f'{a:+.1f}' for a in rel['meaning_beams'])} deg "
+             f"(x{', x'.join(str(i) for i in rel['meaning_near'])}) and reads {rel['meaning_form']}: "
+             f"{listing(rel['meaning_forbidden'])} must lose to {listing(rel['meaning_allowed'])}.", "",
+             "\"[forbidden] < [allowed]\" is read as ProVe defines it, max(forbidden) < max(allowed): the "
+             "property holds when some output of the right-hand list beats every output of the left-hand list, "
+             "and outputs in neither list are free; the by-meaning compiler uses the same comparison. The stricter "
+             "reading max(forbidden) < min(allowed) (every right-hand output above every left-hand one) gives "
+             "the literal Theta0 (box) " + ", ".join(f"{METHOD_NAMES[m]} {r['strict'][m]:.2f} %" for m in methods)
+             + ".", "",
+             "The box reads each ray's wall-hit and no-hit flags as continuous inputs over [0, 1], although the "
+             "build only produces 0 or 1 (and never both 1). In the literal box the flags "
+             f"{listing(flag_entries)} lie in [0, 0.25): at 0/1 values they must all read 0, so that "
+             + "; ".join(f"beam {b} ({a:+.1f} deg) reads {' or '.join(kinds)}" for b, a, kinds in flag_rays)
+             + ". The \"0/1 flags\" columns draw each ray's flags uniformly among the combinations its box "
+             "admits (a beam that hits nothing reads range 1.0).", ""]
+    paper_t0 = {m: TABLE2[m]["Theta0"] for m in methods}
+    verdicts = []
+    for key in READINGS:
+        near = [m for m in methods if r["near"][key][m]]
+        vals = ", ".join(f"{METHOD_NAMES[m]} {rates[m][key]['Theta0']:.2f}" for m in methods)
+        order = sorted(methods, key=lambda m: rates[m][key]["Theta0"])
+        same_order = order == sorted(methods, key=lambda m: paper_t0[m][0])
+        verdicts.append(f"- {READING_NAMES[key]}: {vals} %; within {NEAR_SDS:.0f} standard deviations of the paper "
+                        f"for {listing([METHOD_NAMES[m] for m in near]) if near else 'no network'}; order "
+                        + " < ".join(METHOD_NAMES[m] for m in order)
+                        + (" (the paper's order)." if same_order else " (not the paper's order)."))
+    counts = {key: sum(r["near"][key].values()) for key in READINGS}
+    best = max(counts.values())
+    winners = [READING_NAMES[k] for k in READINGS if counts[k] == best]
+    paper_order = " < ".join(METHOD_NAMES[m] for m in sorted(methods, key=lambda m: paper_t0[m][0]))
+    if best == 0:
+        plain = "Neither reading comes near the paper's Theta0 for any of the three networks."
+    else:
+        near_sets = {k[0] for k in READINGS if counts[k] == best}
+        which = "the by-meaning reading" if near_sets == {"meaning"} else (
+            "the literal reading" if near_sets == {"literal"} else "both readings")
+        plain = (f"Of the two readings, {which} comes nearest the paper's Theta0 ({listing(winners)}: "
+                 f"{best} of the 3 networks within {NEAR_SDS:.0f} of the paper's standard deviations)"
+                 + ("; no reading brings all three near." if best < 3 else "."))
+    per_network = "; ".join(
+        f"{METHOD_NAMES[m]}: " + (listing([READING_NAMES[k] for k in READINGS if r["near"][k][m]]) or "neither")
+        for m in methods)
+    plain = f"Readings near the paper's Theta0, per network: {per_network}. " + plain
+    lines += [f"Theta0 beside the paper ({', '.join(f'{METHOD_NAMES[m]} {v[0]:.1f} ± {v[1]:.1f}' for m, v in paper_t0.items())} %; "
+              f"order {paper_order}). A reading comes near a network's value when it lies within "
+              f"{NEAR_SDS:.0f} of the paper's standard deviations (its spread over 15 networks) of it:", "", *verdicts, "",
+              plain + f" Over all five properties, the by-meaning reading is within {NEAR_SDS:.0f} standard deviations "
+              "of the paper in "
+              + " and ".join(f"{r['near_meaning_all'][k]} of 15 cells ({READING_NAMES[k]})"
+                             for k in READINGS if k[0] == "meaning") + ".", ""]
+    if pap["same"]:
+        lines += [f"For the `paper` preset the two readings coincide: the literal property compiles to the same box "
+                  f"and outputs as the by-meaning Theta0 (x9..x18 are the ranges of its beams at "
+                  f"{pap['meaning_beams'][0]:.1f}..{pap['meaning_beams'][-1]:.1f} deg, its left sector; "
+                  f"{pap['literal_form']} both).", ""]
+    else:
+        lines += [f"For the `paper` preset the two readings differ: by meaning {pap['meaning_form']} over "
+                  f"x{', x'.join(str(i) for i in pap['meaning_near'])}, literally {pap['literal_form']} over "
+                  "x9..x18.", ""]
+    return lines
+
+
+def _admitted_flag_kinds(lit: dict[str, Any]) -> list[tuple[int, float, list[str]]]:
+    """Per beam whose flags the literal box bounds: what the 0/1 flags leave it to read."""
+    from safenav.preset import get_preset
+    from safenav_recipes.verification.flags import admitted_kinds
+
+    preset = get_preset("released")
+    lo, hi = (list(b) for b in preset.sensor.obs_bounds())
+    for key, (a, b) in lit["bounded"].items():
+        lo[int(key[1:])], hi[int(key[1:])] = a, b
+    names = ("a wall hit", "nothing hit", "an obstacle hit (not a wall)")
+    beams = sorted({int(k[1:]) // 3 for k in lit["bounded"] if int(k[1:]) % 3 != 2 and int(k[1:]) < 51})
+    return [(b, preset.sensor.beam_angles_deg[b], [names[k] for k in admitted_kinds(lo, hi, b)]) for b in beams]
 
 
 __all__ = ["write_report", "PROPERTIES"]

@@ -125,3 +125,102 @@ def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
                 ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
                 rows, TABLE2_CAPTION.replace("(n networks per cell)", f"({n} networks per cell)"))
     return t2
+
+
+READINGS_CAPTION = ("Table 2 for the authors' released networks (one network each) under two readings of the "
+                    "properties, violation rate (%): by meaning (theta.toml's sectors and action groups compiled "
+                    "to the build's layout and action order) and the paper's Theta0 as printed (x9..x18 of the "
+                    "build's observation in [0, 0.25), every other input over its whole range, [y3, y4] < "
+                    "[y0, y1, y2] on the build's outputs; the paper gives only Theta0 in indices). \"box\": "
+                    "uniform over the input box, the 0/1 hit and no-hit flags read as continuous [0, 1] inputs; "
+                    "\"0/1 flags\": each ray's flags drawn among the valid combinations the box admits (wall hit, "
+                    "nothing hit at range 1.0, obstacle hit). The paper's value (mean ± std over its 15 "
+                    "networks) beside them.")
+
+NEAR_SDS = 2.0
+"""A reading comes near the paper's value when it lies within this many of the paper's standard deviations."""
+
+READINGS = (("meaning", "box"), ("meaning", "flags"), ("literal", "box"), ("literal", "flags"))
+READING_NAMES = {("meaning", "box"): "by meaning, box", ("meaning", "flags"): "by meaning, 0/1 flags",
+                 ("literal", "box"): "literal indices, box", ("literal", "flags"): "literal indices, 0/1 flags"}
+
+
+def readings_present(out: Path) -> bool:
+    return all((Path(out) / "verify" / f"authors-{m}-readings.json").exists() for m in ("e2e", "tol", "ft"))
+
+
+def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The authors' networks under both readings beside the paper's Table 2; writes the table.
+
+    Returns per method {(reading, inputs): {property: rate %}}, the literal property as compiled
+    (from the step files), the strict-comparison rates of the literal Theta0 and, per reading, which
+    networks' Theta0 lies within NEAR_SDS paper standard deviations of the paper's value."""
+    import json
+
+    literal_name = None
+    rates: dict[str, dict[tuple[str, str], dict[str, float]]] = {}
+    strict: dict[str, float] = {}
+    compiled: list[dict[str, Any]] = []
+    for m in ("tol", "e2e", "ft"):
+        data = json.loads((res.out / "verify" / f"authors-{m}-readings.json").read_text())
+        compiled = data["literal"]
+        literal_name = compiled[0]["name"]
+        r = {key: {} for key in READINGS}
+        r[("meaning", "box")] = {p: t2[f"authors-{m}"][p]["mean"] for p in PROPERTIES}
+        for row in data["rows"]:
+            if row["comparison"] == "min":
+                strict[m] = 100 * row["estimate"]
+                continue
+            # The literal property is the paper's Theta0: filed under Theta0 beside the by-meaning one.
+            prop = "Theta0" if row["reading"] == "literal" else row["property"]
+            r[(row["reading"], row["inputs"])][prop] = 100 * row["estimate"]
+        rates[m] = r
+
+    def cell(m: str, key: tuple[str, str], p: str) -> str:
+        v = rates[m][key].get(p)
+        return "-" if v is None else f"{v:.2f}"
+
+    rows = []
+    for m in ("tol", "e2e", "ft"):
+        for p in PROPERTIES:
+            rows.append([p, f"{METHOD_NAMES[m]}, the authors' network", f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}",
+                         *(cell(m, key, p) for key in READINGS)])
+        means = [f"{np.mean([rates[m][key][p] for p in PROPERTIES]):.2f}" if key[0] == "meaning" else "-"
+                 for key in READINGS]
+        rows.append(["Mean", f"{METHOD_NAMES[m]}, the authors' network", f"{TABLE2[m]['mean'][0]:.2f}", *means])
+    write_table(res.out / "tables", "table2_readings",
+                ["Property", "Network", "Paper (ProVe)", *(READING_NAMES[k].capitalize() for k in READINGS)],
+                rows, READINGS_CAPTION)
+    near = {}
+    for key in READINGS:
+        near[key] = {m: abs(rates[m][key]["Theta0"] - TABLE2[m]["Theta0"][0]) <= NEAR_SDS * TABLE2[m]["Theta0"][1]
+                     for m in rates}
+    near_meaning_all = {key: sum(abs(rates[m][key][p] - TABLE2[m][p][0]) <= NEAR_SDS * TABLE2[m][p][1]
+                                 for m in rates for p in PROPERTIES) for key in READINGS if key[0] == "meaning"}
+    return {"rates": rates, "strict": strict, "compiled": compiled, "literal_name": literal_name, "near": near,
+            "near_meaning_all": near_meaning_all}
+
+
+def readings_layouts() -> dict[str, Any]:
+    """How the literal Theta0 and the by-meaning Theta0 compile for the `paper` and `released` presets."""
+    from safenav.preset import get_preset
+    from safenav_recipes.verification import compile_properties
+    from safenav_recipes.verification.index_form import compile_index_property, load_index_properties
+
+    out: dict[str, Any] = {}
+    for name in ("paper", "released"):
+        preset = get_preset(name)
+        literal = compile_index_property(load_index_properties()[0], preset)
+        meaning = compile_properties(preset, ["Theta0"])[0]
+        domain = preset.sensor.obs_bounds()[1]
+        near = [i for i, (u, d) in enumerate(zip(meaning.upper, domain, strict=True)) if u != d]
+        out[name] = {
+            "same": (literal.lower, literal.upper, literal.allowed_idx, literal.forbidden_idx)
+                    == (meaning.lower, meaning.upper, meaning.allowed_idx, meaning.forbidden_idx),
+            "meaning_form": meaning.prove_notation(), "literal_form": literal.prove_notation(),
+            "meaning_near": near,
+            "meaning_beams": [preset.sensor.beam_angles_deg[i // preset.sensor.values_per_beam] for i in near],
+            "meaning_allowed": [preset.actions[j].name for j in meaning.allowed_idx],
+            "meaning_forbidden": [preset.actions[j].name for j in meaning.forbidden_idx],
+        }
+    return out
