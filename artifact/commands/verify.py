@@ -34,7 +34,9 @@ def add_parser(sub, name: str) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--theta", help='"all" or indices such as "0,2" of the paper\'s Theta properties')
     which.add_argument("--property", action="append", metavar="FILE.vnnlib", help="a VNN-LIB property (repeatable)")
-    p.add_argument("--properties-file", help="TOML file of properties by meaning (default: the paper's)")
+    p.add_argument("--properties-file",
+                   help="TOML file of properties by meaning (default: the paper's), or in index form, such as the "
+                        "paper's Theta0 as printed: properties/theta0-literal.toml of safenav_recipes.verification")
     p.add_argument("--preset", default=None,
                    help="observation layout and action table for --theta (paper|paper-normalised|released; "
                         "default: the model's own preset, paper for ONNX files)")
@@ -82,7 +84,14 @@ def _problems(args, V, n_out: int):
         preset = get_preset(args.preset)
     except ValueError as e:
         raise BadInput(str(e)) from None
-    props = V.load_properties(args.properties_file)
+    from safenav_recipes.verification.index_form import (
+        compile_index_property,
+        is_index_form,
+        load_index_properties,
+    )
+
+    index_form = args.properties_file is not None and is_index_form(args.properties_file)
+    props = load_index_properties(args.properties_file) if index_form else V.load_properties(args.properties_file)
     if args.theta.strip() == "all":
         chosen = list(props)
     else:
@@ -94,7 +103,7 @@ def _problems(args, V, n_out: int):
         if bad:
             raise BadInput(f"--theta indices {bad} out of range 0..{len(props) - 1}")
         chosen = [props[i] for i in idx]
-    return [V.compile_property(p, preset) for p in chosen]
+    return [(compile_index_property if index_form else V.compile_property)(p, preset) for p in chosen]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -335,6 +344,11 @@ def _realizable(args, net, problems, rows) -> dict:
 
     if args.property:
         raise BadInput("--states realizable needs --theta: a VNN-LIB box names no sectors to draw states for")
+    from safenav_recipes.verification.index_form import is_index_form
+
+    if args.properties_file and is_index_form(args.properties_file):
+        raise BadInput("--states realizable needs properties by meaning: an index-form file names no sectors to "
+                       "draw states for")
     for name in ("realizable_states", "certify_states", "max_candidates"):
         if getattr(args, name) < 1:
             raise BadInput(f"--{name.replace('_', '-')} must be at least 1")
