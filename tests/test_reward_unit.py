@@ -125,7 +125,9 @@ def test_a_tiny_released_pipeline_runs_end_to_end(tmp_path):
                    eval_rooms=("finalEnv", "envTest1"), eval_seeds=(0,), eval_episodes=3, verify_models=1,
                    verify_half_width=0.05, bracket_boxes=16, realizable_states=50, certify_states=5)
     records = Pipeline(build_steps(tiny), tmp_path).run(jobs=1)
-    assert len(records) == 3 * 4 + 3 * 3 + 1  # the trained runs, the authors' three networks, the report
+    assert len(records) == 3 * 4 + 3 * 4 + 1  # the trained runs, the authors' three networks, the report
+    readings = json.loads((tmp_path / "verify" / "authors-ft-readings.json").read_text())["rows"]
+    assert len(readings) == 1 + 1 + 1 + 5  # the literal Theta0 (box, strict, 0/1 flags), Theta0..4 with 0/1 flags
     states = json.loads((tmp_path / "verify" / "authors-tol-states.json").read_text())["rows"]
     assert len(states) == 5 and all(r["realizable"]["states"] == 50 for r in states)
     for method in ("e2e", "tol", "ft"):
