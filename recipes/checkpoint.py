@@ -115,12 +115,22 @@ def model_file(model: str | Path) -> Path:
     """The file behind a model argument: the vendored file of a reference name (`authors:e2e`,
     `authors:tol`, `authors:ft`; see safenav_recipes.authors), else the path as given.
 
-    Evaluation and verification both resolve their model arguments here and load torch actors with
-    `load_actor`, so a reference name works wherever a checkpoint does.
+    Evaluation and verification both resolve their model arguments here (through
+    `existing_model_file`) and load torch actors with `load_actor`, so a reference name works
+    wherever a checkpoint does.
     """
     from .authors import authors_file, is_authors_name
 
     return authors_file(model) if is_authors_name(model) else Path(model)
+
+
+def existing_model_file(model: str | Path) -> Path:
+    """`model_file(model)`, which must be a file: CheckpointError names the argument otherwise
+    (an unknown reference name, a missing path)."""
+    file = model_file(model)
+    if not file.is_file():
+        raise CheckpointError(f"{model}: checkpoint not found")
+    return file
 
 
 def load_actor(path: str | Path) -> tuple[nn.Sequential, dict[str, Any]]:

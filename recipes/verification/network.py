@@ -222,14 +222,12 @@ def to_onnx(net: Network, path: str | Path) -> None:
 def load_network(path: str | Path) -> Network:
     """A network from an .onnx file, or from a training checkpoint or a reference name (`authors:e2e`)
     via safenav_recipes.checkpoint."""
-    from safenav_recipes.checkpoint import CheckpointError, load_actor, model_file
+    from safenav_recipes.checkpoint import CheckpointError, existing_model_file, load_actor
 
     try:
-        file = model_file(path)
+        file = existing_model_file(path)
     except CheckpointError as e:
         raise VerificationInputError(str(e)) from None
-    if not file.exists():
-        raise VerificationInputError(f"{path}: no such file")
     if file.suffix.lower() == ".onnx":
         return load_onnx(file)
     try:

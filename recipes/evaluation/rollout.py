@@ -1,0 +1,151 @@
+"""How episodes are run: many jobs in one batched world of a room, one row per finished episode.
+
+A job is (policy id, seed, episode index). Slots of one `NavWorld` are refilled with the next
+job as episodes end; once the queue is empty a finished slot is parked (`NavWorld.park`: it
+stands still and costs almost nothing) until the last episode ends. Each slot starts its
+episode from `episode_spawn` and, when sampling, draws its actions from that episode's own
+uniforms (see `.seeding`), so which slot or batch an episode runs in does not change its draws.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from safenav.preset import Preset
+from safenav.room import RoomSpec
+from safenav.spawn import Spawn
+
+from .policies import Policy
+from .seeding import action_uniforms, episode_spawn, select_actions
+
+Job = tuple[int, int, int]
+"""(policy id, seed, episode index)."""
+
+COLUMNS = ("policy", "seed", "episode", "outcome", "steps", "path_length", "shortest_path",
+           "final_goal_distance", "episode_return", "start_x", "start_y", "start_yaw", "goal_x", "goal_y")
+"""The columns `rollout` returns, one value per finished episode."""
+
+_DTYPES = {"policy": np.int32, "seed": np.int64, "episode": np.int64, "outcome": np.int8, "steps": np.int64}
+"""Column types other than float64."""
+
+
+class PathCache:
+    """Shortest start-goal lengths of one room; the same spawns recur for every checkpoint."""
+
+    def __init__(self, room: RoomSpec):
+        from safenav.shortest_path import ShortestPaths
+
+        self.paths = ShortestPaths(room)
+        self.cache: dict[tuple[float, ...], float] = {}
+
+    def length(self, start: np.ndarray, goal: np.ndarray) -> float:
+        key = (float(start[0]), float(start[1]), float(goal[0]), float(goal[1]))
+        if key not in self.cache:
+            self.cache[key] = self.paths.length(start, goal)
+        return self.cache[key]
+
+
+class _Slots:
+    """The slots of one batched world, the job each runs, and the rows of the jobs that finished."""
+
+    def __init__(self, room: RoomSpec, preset: Preset, jobs: list[Job], num_envs: int, greedy: bool,
+                 spawn_fn: Callable[[int, int], Spawn], paths: PathCache):
+        from safenav.world import NavWorld
+
+        self.jobs, self.greedy, self.spawn_fn, self.paths = jobs, greedy, spawn_fn, paths
+        self.n = n = max(1, min(int(num_envs), len(jobs)))
+        self.world = NavWorld([room] * n, preset, lidar="fast", shortest_paths=False)
+        self.max_steps = preset.max_steps
+        self.job = np.full(n, -1, np.int64)  # index into jobs; -1: parked
+        self.policy = np.full(n, -1, np.int64)
+        self.uniforms = np.zeros((n, self.max_steps))
+        self.returns = np.zeros(n)
+        # Kept between steps: a parked slot's logits stay stale, and its action is ignored.
+        self.logits = np.zeros((n, preset.n_actions))
+        self.rows: dict[str, list] = {c: [] for c in COLUMNS}
+        self.next_job = 0
+
+    def fill(self, slots: np.ndarray) -> np.ndarray:
+        """Start the next jobs in `slots`, park the rest once the queue is empty; returns the started slots."""
+        start = slots[: max(0, len(self.jobs) - self.next_job)]
+        spawns = []
+        for k in start:
+            pid, seed, e = self.jobs[self.next_job]
+            self.job[k], self.policy[k] = self.next_job, pid
+            spawns.append(self.spawn_fn(seed, e))
+            if not self.greedy:
+                self.uniforms[k] = action_uniforms(seed, e, self.max_steps)
+            self.next_job += 1
+        if len(start):
+            self.world.reset_slots(start, spawns=spawns)
+            self.returns[start] = 0.0
+        idle = slots[len(start):]
+        if len(idle):
+            self.job[idle], self.policy[idle] = -1, -1
+            self.world.park(idle)
+        return start
+
+    def actions(self, policies: dict[int, Policy], obs: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Each running slot's action from its own policy; parked slots get one too, which NavWorld ignores."""
+        for pid in np.unique(self.policy[active]):
+            mask = self.policy == pid
+            self.logits[mask] = policies[int(pid)](obs[mask])
+        u = None if self.greedy else self.uniforms[np.arange(self.n), np.minimum(self.world.steps, self.max_steps - 1)]
+        return select_actions(self.logits, u).astype(np.int64)
+
+    def record(self, k: int) -> None:
+        """Append the row of slot k's finished episode."""
+        world = self.world
+        pid, seed, e = self.jobs[self.job[k]]
+        start, goal = world.start[k], world.goal[k]
+        for c, v in (("policy", pid), ("seed", seed), ("episode", e), ("outcome", int(world.outcome[k])),
+                     ("steps", int(world.steps[k])), ("path_length", float(world.path_length[k])),
+                     ("shortest_path", self.paths.length(start[:2], goal)),
+                     ("final_goal_distance", float(world.goal_distance[k])),
+                     ("episode_return", float(self.returns[k])), ("start_x", float(start[0])),
+                     ("start_y", float(start[1])), ("start_yaw", float(start[2])),
+                     ("goal_x", float(goal[0])), ("goal_y", float(goal[1]))):
+            self.rows[c].append(v)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        return {c: np.asarray(v, _DTYPES.get(c, np.float64)) for c, v in self.rows.items()}
+
+
+def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: Sequence[Job], *,
+            num_envs: int = 64, greedy: bool = False,
+            spawn_fn: Callable[[int, int], Spawn] | None = None,
+            paths: PathCache | None = None,
+            progress: Callable[[int], None] | None = None,
+            stats: dict[str, int] | None = None) -> dict[str, np.ndarray]:
+    """Run `jobs` in one batched world of `room`; one row (column arrays) per job, in finishing order.
+
+    `spawn_fn(seed, episode)` replaces `episode_spawn` (to pin the spawns); `progress` is called with the number of episodes that just finished. `stats`, if
+    given, gains "slot_steps": slots x world steps, parked slots included.
+    """
+    jobs = list(jobs)
+    if not jobs:
+        return {c: np.zeros(0) for c in COLUMNS}
+    slots = _Slots(room, preset, jobs, num_envs, greedy,
+                   spawn_fn or (lambda seed, e: episode_spawn(room, seed, e)), paths or PathCache(room))
+    world = slots.world
+    slots.fill(np.arange(slots.n))
+    obs = world.observe()
+    world_steps = 0
+    while (active := slots.job >= 0).any():
+        world_steps += 1
+        result = world.step(slots.actions(policies, obs, active))
+        slots.returns += result.reward
+        done = np.flatnonzero(world.needs_reset & active)
+        if not len(done):
+            obs = result.obs
+            continue
+        for k in done:
+            slots.record(k)
+        if progress is not None:
+            progress(len(done))
+        obs = world.observe(slots.fill(done))  # rescan only the slots that were restarted
+    if stats is not None:
+        stats["slot_steps"] = stats.get("slot_steps", 0) + world_steps * slots.n
+    return slots.columns()
