@@ -8,9 +8,7 @@ that the pipeline stores in the step's record.
 
 from __future__ import annotations
 
-import json
 import math
-import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -93,41 +91,40 @@ def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     from safenav.preset import get_preset
     from safenav_recipes.curriculum import load_curriculum
     from safenav_recipes.learners import learner_overrides
-    from safenav_recipes.train import TrainConfig, config_hash, train
+    from safenav_recipes.run_dir import RunDir, config_hash
+    from safenav_recipes.train import TrainConfig, train
 
-    run_dir = out / "runs" / run_name(config["method"], config["seed"])
+    run = RunDir(out / "runs" / run_name(config["method"], config["seed"]))
     # `out` relative to the results folder: the run's config and checkpoints hold no path of this machine.
     cfg = replace(TrainConfig(), **learner_overrides(config.get("learner", "artifact")),
                   method=config.get("curriculum", config["method"]), seed=config["seed"], profile=config["profile"],
-                  preset=config.get("preset", "paper"), out=str(run_dir.relative_to(out)))
+                  preset=config.get("preset", "paper"), out=str(run.path.relative_to(out)))
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)
-    saved = run_dir / "config.json"
-    if saved.exists() and json.loads(saved.read_text()).get("config_hash") != wanted:
-        shutil.rmtree(run_dir)  # a run of an older configuration: this pipeline's own cache, stale
+    run.discard_if_stale(wanted)  # a run of an older configuration: this pipeline's own cache, stale
     summary = train(cfg, resume=True, quiet=True, root=out, group=pipeline_group(out, config["method"]))
-    return {"run_dir": str(run_dir.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
+    return {"run_dir": str(run.path.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
             "final": summary.get("final"), "wall_s": summary.get("wall_s")}
 
 
 def _best_checkpoints(out: Path, run: str, k: int) -> list[Path]:
-    """The k best checkpoints of a run's last stage, best first (best.json is kept sorted)."""
-    best = json.loads((out / "runs" / run / "checkpoints" / "best.json").read_text())
-    paths = [out / "runs" / run / "checkpoints" / e["file"] for e in best[:k]]
-    if not paths:
-        raise RuntimeError(f"run {run} kept no best checkpoints")
-    return paths
+    """The k best checkpoints of a run's last stage, best first."""
+    from safenav_recipes.run_dir import RunDir
+
+    return RunDir(out / "runs" / run).best(k)
 
 
 def _model_paths(out: Path, config: dict[str, Any], k: int) -> list[Path | str]:
     """What a step tests: a run's k best checkpoints, a named checkpoint, or a reference network's name."""
+    from safenav_recipes.run_dir import RunDir
+
     model = config.get("model", "best")
     if model.startswith("authors:"):
         return [model]
     if model == "best":
         return _best_checkpoints(out, config["run"], k)
-    return [out / "runs" / config["run"] / "checkpoints" / f"{model}.pt"]
+    return [RunDir(out / "runs" / config["run"]).checkpoint(model)]
 
 
 # -- evaluate -------------------------------------------------------------------
