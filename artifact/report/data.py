@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from safenav_recipes.run_dir import RunDir
+
 from ..steps import run_name
 
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
@@ -67,7 +69,7 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
     runs = [run_name(m, s) for m in profile["methods"] for s in profile["train_seeds"]]
     return FolderResults(
         out=out, profile=profile,
-        curves={run: read_metrics(out / "runs" / run / "metrics.csv") for run in runs},
+        curves={run: read_metrics(RunDir(out / "runs" / run).metrics) for run in runs},
         evals={run: {row["room"]: row for row in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]}
                for run in runs},
         verify={run: _verify_rows(out, run) for run in runs},

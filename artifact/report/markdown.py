@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from safenav_recipes.atomic import write_json, write_text
+from safenav_recipes.run_dir import RunDir
 
 from ..paper_numbers import METHOD_NAMES
 from . import claims as claim_rules
@@ -42,7 +43,7 @@ def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
 def _stage_rooms(res: FolderResults) -> dict[str, list[str]]:
     rooms = {}
     for m in res.methods:
-        config = json.loads((res.out / "runs" / res.runs(m)[0] / "config.json").read_text())
+        config = json.loads(RunDir(res.out / "runs" / res.runs(m)[0]).config.read_text())
         rooms[m] = [s["room"] for s in config["curriculum"]["stages"]]
     return rooms
 

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from safenav_recipes.atomic import write_text  # noqa: E402
+from safenav_recipes.run_dir import RunDir  # noqa: E402
 
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2  # noqa: E402
 from .claims import steps_claim  # noqa: E402
@@ -85,12 +86,12 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     if not manifest.exists():
         return None
     profile = json.loads(manifest.read_text())["profile"]
-    seeds = [s for s in profile["train_seeds"] if (folder / "runs" / run_name("e2e", s) / "done.json").exists()]
+    seeds = [s for s in profile["train_seeds"] if RunDir(folder / "runs" / run_name("e2e", s)).is_done()]
     if not seeds:
         return {}
     runs = [run_name("e2e", s) for s in seeds]
     res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
-                        curves={r: read_metrics(folder / "runs" / r / "metrics.csv") for r in runs}, evals={}, verify={},
+                        curves={r: read_metrics(RunDir(folder / "runs" / r).metrics) for r in runs}, evals={}, verify={},
                         records=[], reference={})
     c0 = steps_claim(res)
     c0["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
