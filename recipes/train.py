@@ -11,7 +11,6 @@ of the last stage by rolling success), and done.json, written last.
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -32,12 +31,11 @@ from .curriculum import METHODS, PROFILES, Curriculum, CurriculumError, load_cur
 from .run_dir import N_BEST, RunDir, config_hash  # noqa: F401 (N_BEST: re-exported)
 from .run_lock import OutFolderError
 from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
+    ArtifactTrainArgs,
     ConfigError,
+    TrainArgs,
     TrainConfig,
-    _bool,
-    _field_docs,
-    add_arguments,
-    config_from_args,
+    parse_args,
 )
 from .train_logging import EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
@@ -258,12 +256,10 @@ class _Progress:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    args = p.parse_args(argv)
     os.environ.setdefault("WANDB_SILENT", "true")
     try:
-        summary = train(config_from_args(args), resume=args.resume, quiet=args.quiet)
+        args = parse_args(argv, prog="python -m safenav_recipes.train", description=__doc__)
+        summary = train(args.train_config(), resume=args.resume, quiet=args.quiet)
     except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,17 +1,20 @@
-"""The training configuration and its command-line options, without torch.
+"""The training configuration and its command line, without torch.
 
-Kept apart from safenav_recipes.train so that building the `artifact train` parser
-(and `--help`) does not import torch; safenav_recipes.train re-exports every name.
+Kept apart from safenav_recipes.train so that parsing the train options (and `--help`)
+does not import torch; safenav_recipes.train re-exports every name. The command line is
+TrainConfig itself, read by tyro: a field's docstring is its flag's help.
 """
 
 from __future__ import annotations
 
 import argparse
-import ast
-import inspect
 import math
-import textwrap
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import Annotated
+
+import tyro
+from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, PrimitiveTypeInfo
 
 from .curriculum import METHODS, PROFILES
 from .learners import LEARNERS, learner_overrides
@@ -71,8 +74,8 @@ class TrainConfig:
     """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
     threads: int = 1
     """torch threads; bit-identical results need the same count (one is also fastest for a 64-wide MLP)."""
-    out: str = "runs/train"
-    """Output directory (not part of the hash)."""
+    out: Annotated[str, tyro.conf.Suppress] = "runs/train"
+    """Output directory (not part of the hash); on the command line the required --out of TrainArgs."""
 
     def __post_init__(self) -> None:
         self.validate()  # a config that exists is a config that can run
@@ -139,49 +142,69 @@ class TrainConfig:
 
 # -- command line --------------------------------------------------------------
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The train options, shared by this script and `artifact train`."""
-    p.add_argument("--method", default="e2e", help=f"one of {list(METHODS)}")
-    p.add_argument("--curriculum", metavar="FILE.toml", help="a user curriculum (replaces --method)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default="quick", help=f"one of {list(PROFILES)}")
-    p.add_argument("--preset", default="paper", help="paper, paper-normalised or released")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    docs = _field_docs(TrainConfig)
-    for f in fields(TrainConfig):
-        if f.name in ("method", "seed", "profile", "preset", "out"):
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        help_ = f"{docs.get(f.name, '')} (default {f.default}, or the --learner's setting)"
-        # default None: config_from_args tells a flag the user gave from the --learner's setting
-        if f.type in ("bool", bool):
-            p.add_argument(flag, type=_bool, default=None, metavar="{true,false}", help=help_)
-        else:
-            p.add_argument(flag, type=type(f.default), default=None, help=help_)
+
+@dataclass(frozen=True)
+class TrainArgs:
+    """The train options: TrainConfig's fields as flags (--num-envs for num_envs), and what is not config."""
+
+    out: str
+    """Output directory (not part of the hash)."""
+    config: Annotated[TrainConfig, tyro.conf.arg(name=""), tyro.conf.FlagConversionOff]
+    curriculum: Annotated[str | None, tyro.conf.arg(metavar="FILE.toml")] = None
+    """A user curriculum .toml file (replaces --method)."""
+    resume: tyro.conf.FlagCreatePairsOff[bool] = False
+    """Continue the run in --out from its last checkpoint."""
+    quiet: tyro.conf.FlagCreatePairsOff[bool] = False
+    """No progress bar."""
+
+    def train_config(self) -> TrainConfig:
+        """The run's config: the flags, --curriculum as its method and --out as its folder."""
+        return replace(self.config, out=self.out, **({"method": self.curriculum} if self.curriculum else {}))
 
 
-def _field_docs(cls) -> dict[str, str]:
-    """The one-line docstrings under a dataclass's fields, for --help."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:], strict=False):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant):
-            docs[a.target.id] = str(b.value.value).replace("%", "%%")
-    return docs
+@dataclass(frozen=True)
+class ArtifactTrainArgs(TrainArgs):
+    """`artifact train`'s options: the train options and the output format."""
+
+    json: tyro.conf.FlagCreatePairsOff[bool] = False
+    """Print the run summary as one JSON object."""
 
 
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    kw = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if getattr(args, f.name, None) is not None}
-    if getattr(args, "curriculum", None):
-        kw["method"] = args.curriculum
+USAGE_NOTE = ("The PPO defaults shown are --learner artifact's; --learner authors starts from the authors' "
+              "settings instead (recipes/learners.py), and any flag given as well overrides that one field.")
+
+_BOOLS = ConstructorRegistry()
+
+
+@_BOOLS.primitive_rule
+def _bool_values(info: PrimitiveTypeInfo) -> PrimitiveConstructorSpec | None:
+    """A config bool takes a value, as in `--freeze-critic true` (1/0 and yes/no work as well)."""
+    if info.type is not bool:
+        return None
+    return PrimitiveConstructorSpec(nargs=1, metavar="{true,false}", instance_from_str=lambda a: _bool(a[0]),
+                                    is_instance=lambda v: isinstance(v, bool),
+                                    str_from_instance=lambda v: [str(v).lower()])
+
+
+def parse_args(argv: Sequence[str] | None = None, *, prog: str, description: str,
+               command: type[TrainArgs] = TrainArgs) -> TrainArgs:
+    """Parse the train options; ConfigError names the first field out of its range.
+
+    A --learner sets the defaults of the PPO flags, so it is read first and the other flags
+    parsed over its settings (the run's config and hash record the resolved values).
+    """
+    pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    pre.add_argument("--learner", default="artifact")
+    argv = list(argv) if argv is not None else None
+    learner = pre.parse_known_args(argv)[0].learner
     try:
-        base = learner_overrides(kw.get("learner", "artifact"))
+        overrides = learner_overrides(learner)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    return replace(TrainConfig(), **{**base, **kw})
+    # The default learner needs no instance (building one would load the presets, slowing --help).
+    default = tyro.MISSING_NONPROP if learner == "artifact" else command(out=tyro.MISSING, config=TrainConfig(**overrides))
+    return tyro.cli(command, args=argv, prog=prog, description=f"{description}\n{USAGE_NOTE}", default=default,
+                    registry=_BOOLS)
 
 
 def _bool(s: str) -> bool:
@@ -189,4 +212,4 @@ def _bool(s: str) -> bool:
         return True
     if s.lower() in ("0", "false", "no"):
         return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
+    raise ValueError(f"expected true or false, got {s!r}")

@@ -24,7 +24,7 @@ os.environ["WANDB_MODE"] = "disabled"
 
 from safenav.preset import get_preset  # noqa: E402
 from safenav_recipes.learners import learner_overrides  # noqa: E402
-from safenav_recipes.train import ConfigError, TrainConfig, config_from_args  # noqa: E402
+from safenav_recipes.train import ConfigError, TrainConfig, parse_args  # noqa: E402
 from safenav_recipes.utils_ppo import (  # noqa: E402
     ResumableEnv,
     make_loss,
@@ -203,19 +203,18 @@ def test_authors_update_matches_their_loss_by_hand():
 
 
 def test_authors_learner_settings_and_cli():
-    import argparse
+    def config_from_args(argv: list[str]) -> TrainConfig:
+        return parse_args(argv, prog="train", description="").train_config()
 
-    from safenav_recipes.train import add_arguments
-
-    p = argparse.ArgumentParser()
-    add_arguments(p)
-    cfg = config_from_args(p.parse_args(["--out", "x", "--learner", "authors", "--num-envs", "1"]))
+    cfg = config_from_args(["--out", "x", "--learner", "authors", "--num-envs", "1"])
     assert (cfg.learner, cfg.returns, cfg.epochs, cfg.minibatch, cfg.frames_per_batch) == ("authors", "mc", 80, 6000,
                                                                                             6000)
     assert (cfg.max_grad_norm, cfg.reward_scale, cfg.optimizer_scope, cfg.num_envs) == (0.0, 1.0, "run", 1)
-    assert config_from_args(p.parse_args(["--out", "x"])) == replace(TrainConfig(), out="x")
+    assert config_from_args(["--out", "x"]) == replace(TrainConfig(), out="x")
+    assert config_from_args(["--learner=authors", "--out", "x", "--epochs", "5", "--freeze-critic", "true"]) == \
+        replace(TrainConfig(), **{**learner_overrides("authors"), "epochs": 5, "freeze_critic": True, "out": "x"})
     with pytest.raises(ConfigError, match="unknown learner"):
-        config_from_args(p.parse_args(["--out", "x", "--learner", "mine"]))
+        config_from_args(["--out", "x", "--learner", "mine"])
     with pytest.raises(ConfigError, match="returns must be one of"):
         replace(TrainConfig(), returns="td").validate()
 

@@ -17,31 +17,40 @@ from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:
-    from safenav_recipes.train_config import add_arguments  # torch-free: --help stays fast
-
-    p = sub.add_parser(name, help="train E2E, ToL or FT with PPO", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    p.add_argument("--json", action="store_true", help="print the run summary as one JSON object")
+    # Every argument goes on to the train options' own parser (tyro, in run), which also answers --help.
+    p = sub.add_parser(name, help="train E2E, ToL or FT with PPO", description=__doc__, add_help=False,
+                       prefix_chars="\0", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("options", nargs=argparse.REMAINDER, help="the train options; see artifact train --help")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from safenav_recipes.train_config import (  # torch-free: --help stays fast
+        ArtifactTrainArgs,
+        ConfigError,
+        parse_args,
+    )
+
+    try:
+        opts = parse_args(args.options, prog="artifact train", description=__doc__, command=ArtifactTrainArgs)
+    except ConfigError as e:
+        raise BadInput(str(e)) from None
+
     from safenav_recipes.checkpoint import CheckpointError
     from safenav_recipes.curriculum import CurriculumError
     from safenav_recipes.run_lock import OutFolderError
-    from safenav_recipes.train import ConfigError, config_from_args, train
+    from safenav_recipes.train import train
     from safenav_recipes.utils_ppo import TrainingError
 
     try:
-        cfg = config_from_args(args)
-        summary = train(cfg, resume=args.resume, quiet=args.quiet)
+        cfg = opts.train_config()
+        summary = train(cfg, resume=opts.resume, quiet=opts.quiet)
     except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
         raise BadInput(str(e)) from None
     except TrainingError as e:
         print(f"error: training stopped: {e}", file=sys.stderr)
         return EXIT_FAILED
-    if args.json:
+    if opts.json:
         print(json.dumps(summary, sort_keys=True, default=float))
     else:
         f = summary["final"]
