@@ -3,10 +3,10 @@
     python -m safenav_recipes.train --method tol --seed 0 --profile quick --out runs/tol-0
     python -m safenav_recipes.train --method tol --seed 0 --profile quick --out runs/tol-0 --resume
 
-Output under --out (the layout is safenav_recipes.run_dir's): config.json, metrics.csv (one row per 6000-step update),
-checkpoints/last.pt (every checkpoint_every steps and at every stage end),
-checkpoints/stage-<i>-<room>.pt, checkpoints/best-<k>.pt + best.json (the five best
-of the last stage by rolling success), and done.json, written last.
+Output under --out (the layout is safenav_recipes.run_dir's): config.json, metrics.csv
+(one row per 6000-step update), checkpoints/last.pt (every checkpoint_every steps and at
+every stage end), checkpoints/stage-<i>-<room>.pt, checkpoints/best-<k>.pt + best.json
+(the five best of the last stage by rolling success), and done.json, written last.
 """
 
 from __future__ import annotations

@@ -78,3 +78,23 @@ def test_console_script_help():
     proc = subprocess.run([exe, "bench", "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "verify" in proc.stdout and "0.1 %" in proc.stdout
+
+
+def test_train_help_lists_every_config_flag_with_its_docstring():
+    """`artifact train --help` is TrainConfig read by tyro: every field a flag, its docstring the help."""
+    import re
+    from dataclasses import fields
+
+    from safenav_recipes.train_config import TrainConfig
+
+    proc, _ = _run(["train", "--help"])
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = " ".join(re.sub(r"[│╭╮╰╯─]", " ", proc.stdout).split())  # the box and the wrapping undone
+    for f in fields(TrainConfig):
+        assert f"--{f.name.replace('_', '-')} " in text, f.name
+    for flag in ("--out", "--curriculum", "--resume", "--quiet", "--json"):
+        assert f"{flag} " in text, flag
+    # three docstrings, word for word (the flags' help is nowhere else in the code)
+    assert "--threads INT torch threads; bit-identical results need the same count" in text
+    assert "--freeze-critic {true,false} Freeze the critic's layers too (False = actor only)" in text
+    assert "--learner STR Named learner the PPO settings start from (recipes/learners.py)" in text
