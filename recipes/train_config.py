@@ -11,7 +11,7 @@ import argparse
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
-from typing import Annotated
+from typing import Annotated, Optional
 
 import tyro
 from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, PrimitiveTypeInfo
@@ -150,7 +150,9 @@ class TrainArgs:
     out: str
     """Output directory (not part of the hash)."""
     config: Annotated[TrainConfig, tyro.conf.arg(name=""), tyro.conf.FlagConversionOff]
-    curriculum: Annotated[str | None, tyro.conf.arg(metavar="FILE.toml")] = None
+    # Optional, not `str | None`: tyro checks a typing.Union default itself, a `|` union through typeguard,
+    # whose import alone would double the time --help takes.
+    curriculum: Annotated[Optional[str], tyro.conf.arg(metavar="FILE.toml")] = None  # noqa: UP045
     """A user curriculum .toml file (replaces --method)."""
     resume: tyro.conf.FlagCreatePairsOff[bool] = False
     """Continue the run in --out from its last checkpoint."""
