@@ -17,7 +17,8 @@ from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:
-    # Every argument goes on to the train options' own parser (tyro, in run), which also answers --help.
+    # Every argument goes on to the train options' own parser (tyro, in run), which also answers --help:
+    # with no prefix character argparse takes nothing here for an option of its own, not even -h.
     p = sub.add_parser(name, help="train E2E, ToL or FT with PPO", description=__doc__, add_help=False,
                        prefix_chars="\0", formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("options", nargs=argparse.REMAINDER, help="the train options; see artifact train --help")
