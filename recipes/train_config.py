@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Annotated, Optional
@@ -197,14 +198,17 @@ def parse_args(argv: Sequence[str] | None = None, *, prog: str, description: str
     """
     pre = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
     pre.add_argument("--learner", default="artifact")
-    argv = list(argv) if argv is not None else None
+    argv = list(sys.argv[1:] if argv is None else argv)
     learner = pre.parse_known_args(argv)[0].learner
     try:
         overrides = learner_overrides(learner)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    # The default learner needs no instance (building one would load the presets, slowing --help).
-    default = tyro.MISSING_NONPROP if learner == "artifact" else command(out=tyro.MISSING, config=TrainConfig(**overrides))
+    # Building a TrainConfig checks its preset, which loads the simulator's packages: --help (which shows
+    # the artifact learner's defaults, as the note says) and the default learner go without one.
+    default = tyro.MISSING_NONPROP
+    if learner != "artifact" and not {"-h", "--help"} & set(argv):
+        default = command(out=tyro.MISSING, config=TrainConfig(**overrides))
     return tyro.cli(command, args=argv, prog=prog, description=f"{description}\n{USAGE_NOTE}", default=default,
                     registry=_BOOLS)
 
