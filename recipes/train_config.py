@@ -209,6 +209,9 @@ def parse_args(argv: Sequence[str] | None = None, *, prog: str, description: str
     default = tyro.MISSING_NONPROP
     if learner != "artifact" and not {"-h", "--help"} & set(argv):
         default = command(out=tyro.MISSING, config=TrainConfig(**overrides))
+    # tyro reports a bad token (an int that is not one, a missing --out) itself and exits 2; a ConfigError
+    # from TrainConfig's checks comes through as raised (the flattened config is built as part of the root),
+    # so the caller prints it as one line (tests/test_bad_input.py holds it to that).
     return tyro.cli(command, args=argv, prog=prog, description=f"{description}\n{USAGE_NOTE}", default=default,
                     registry=_BOOLS)
 
