@@ -1,7 +1,8 @@
 """The `artifact` command line: one subcommand per module in safenav_artifact.commands.
 
 Exit codes: 0 success, 1 a run that failed (a check that did not pass, a step
-that raised), 2 bad input (unknown room, malformed file, wrong sizes).
+that raised), 2 bad input (unknown room, malformed file, wrong sizes): any
+`InputError` (safenav.errors), whichever module raised it, and nothing else.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import importlib
 import sys
 import warnings
 
-from safenav_artifact.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput
+from safenav_artifact.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput, InputError
 
 # Each entry: subcommand name -> module under safenav_artifact.commands that
 # defines `add_parser(subparsers)` and `run(args) -> int`.
@@ -46,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except BadInput as e:
+    except InputError as e:  # the one place bad input becomes exit code 2
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

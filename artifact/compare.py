@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from safenav_recipes.errors import InputError
+
 IDENTICAL, EQUAL, DIFFERENT, MISSING, EXTRA = "byte-identical", "equal", "different", "missing", "extra"
 STATUSES = (IDENTICAL, EQUAL, DIFFERENT, MISSING, EXTRA)
 KINDS = ("weights", "training", "episodes", "evaluation", "verification", "tables", "figures", "report")
@@ -66,7 +68,7 @@ _LABELS = ("room", "seed", "episode", "property", "model", "file", "step")
 _NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)\b")
 
 
-class CompareError(ValueError):
+class CompareError(InputError):
     """A folder that cannot be compared (missing, not a results folder, another profile)."""
 
 

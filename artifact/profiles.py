@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
+from safenav_recipes.errors import InputError
 from safenav_recipes.protocol import TEST_ROOMS
 
 
@@ -97,4 +98,4 @@ def get_profile(name: str) -> Profile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise ValueError(f"unknown profile {name!r}; known profiles: {sorted(PROFILES)}") from None
+        raise InputError(f"unknown profile {name!r}; known profiles: {sorted(PROFILES)}") from None

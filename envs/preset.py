@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from .errors import InputError
+
 
 @dataclass(frozen=True)
 class Action:
@@ -253,4 +255,4 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None
+        raise InputError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None

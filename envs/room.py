@@ -18,6 +18,8 @@ import shapely
 from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
+from .errors import InputError
+
 ROOMS_DIR = Path(__file__).parent / "rooms"
 
 # The robot's collider footprint (RB-Kairos in the build): width x length, metres.
@@ -25,7 +27,7 @@ ROBOT_WIDTH = 0.7058
 ROBOT_LENGTH = 0.9294
 
 
-class RoomFileError(ValueError):
+class RoomFileError(InputError):
     """A room file that cannot be used; the message names the file and the field."""
 
 

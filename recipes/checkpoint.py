@@ -34,6 +34,7 @@ import torch
 from torch import nn
 
 from .atomic import atomic_path
+from .errors import InputError
 from .policy import mlp
 
 CHECKPOINT_FORMAT = "safenav-checkpoint-v1"
@@ -47,7 +48,7 @@ LEGACY_NUMPY_GLOBALS: list = [
 """What checkpoints written before the all-tensor format need beyond torch's own allowlist (see above)."""
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint file that is missing, corrupted or does not fit."""
 
 

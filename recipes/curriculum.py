@@ -21,13 +21,15 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import InputError
+
 CURRICULA_DIR = Path(__file__).parent / "curricula"
 METHODS = ("e2e", "tol", "ft", "tol-authors")
 PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
 """Budget scale per profile."""
 
 
-class CurriculumError(ValueError):
+class CurriculumError(InputError):
     """A curriculum that cannot be trained; the message names the file and the stage."""
 
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from .errors import InputError
+
 
 @dataclass(frozen=True)
 class ArtifactLearner:
@@ -64,5 +66,5 @@ LEARNERS: dict[str, type] = {"artifact": ArtifactLearner, "authors": AuthorsLear
 def learner_overrides(name: str) -> dict[str, Any]:
     """The `TrainConfig` fields learner `name` sets, `learner` itself included."""
     if name not in LEARNERS:
-        raise ValueError(f"unknown learner {name!r}; known learners: {list(LEARNERS)}")
+        raise InputError(f"unknown learner {name!r}; known learners: {list(LEARNERS)}")
     return {**asdict(LEARNERS[name]()), "learner": name}

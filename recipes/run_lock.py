@@ -22,10 +22,12 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import InputError
+
 LOCK_NAME = ".lock"
 
 
-class OutFolderError(ValueError):
+class OutFolderError(InputError):
     """An output folder that cannot be written: a file is in the way, or another writer holds it."""
 
 

@@ -14,10 +14,11 @@ import textwrap
 from dataclasses import dataclass, fields, replace
 
 from .curriculum import METHODS, PROFILES
+from .errors import InputError
 from .learners import LEARNERS, learner_overrides
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A training configuration that cannot be run; the message names the field."""
 
 

@@ -32,14 +32,16 @@ def add_parser(sub, name: str) -> None:
 
 def _runner(mod):
     def run(args: argparse.Namespace) -> int:
-        from safenav_artifact.errors import BadInput
-
         try:
             result = mod.run(args)
-        except ValueError as e:  # the project's input errors are ValueErrors of its own modules
-            if not type(e).__module__.startswith("safenav"):
-                raise
-            raise BadInput(str(e)) from None
+        except ValueError as e:  # EvaluationError is a ValueError of its own, not an InputError
+            from safenav_recipes.evaluation import EvaluationError
+
+            if isinstance(e, EvaluationError):
+                from safenav_artifact.errors import BadInput
+
+                raise BadInput(str(e)) from None
+            raise
         if args.json:
             print(json.dumps(result, sort_keys=True))
         else:

@@ -33,16 +33,13 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_artifact.compare import CompareError, Tolerance, compare_folders, format_comparison
+    from safenav_artifact.compare import Tolerance, compare_folders, format_comparison
 
     for name in ("rtol", "atol"):
         value = getattr(args, name)
         if not value >= 0:  # also refuses NaN
             raise BadInput(f"--{name} must be a number >= 0, got {value}")
-    try:
-        cmp = compare_folders(args.reference, args.candidate, Tolerance(rtol=args.rtol, atol=args.atol))
-    except CompareError as e:
-        raise BadInput(str(e)) from None
+    cmp = compare_folders(args.reference, args.candidate, Tolerance(rtol=args.rtol, atol=args.atol))
     if args.json:
         print(json.dumps(cmp.as_dict(), sort_keys=True))
     else:

@@ -37,15 +37,6 @@ def add_parser(sub, name: str) -> None:
     q.set_defaults(func=_stats)
 
 
-def _room(name: str):
-    from safenav.room import RoomFileError, get_room
-
-    try:
-        return get_room(name)
-    except RoomFileError as e:
-        raise BadInput(str(e)) from None
-
-
 def _list(args: argparse.Namespace) -> int:
     import safenav
 
@@ -90,21 +81,16 @@ def _show(args: argparse.Namespace) -> int:
 
     from safenav.gym_env import SafeNavEnv
     from safenav.preset import get_preset
+    from safenav.room import get_room
     from safenav.spawn import draw_spawn
     from safenav_recipes.atomic import atomic_path
-    from safenav_recipes.run_lock import OutFolderError, check_out_file
+    from safenav_recipes.run_lock import check_out_file
 
-    room = _room(args.room)
+    room = get_room(args.room)
     if not args.out.lower().endswith(".png"):
         raise BadInput(f"--out must name a .png file, got {args.out!r}")
-    try:
-        preset = get_preset(args.preset)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    try:
-        check_out_file(args.out)
-    except OutFolderError as e:
-        raise BadInput(str(e)) from None
+    preset = get_preset(args.preset)
+    check_out_file(args.out)
     # The picture is the environment's own render(), so it shows what rgb_array frames show.
     spawn = draw_spawn(room, np.random.default_rng(args.seed))
     env = SafeNavEnv(room, preset=preset, render_mode="rgb_array")

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from safenav_artifact.errors import BadInput
 from safenav_recipes.evaluate import add_arguments
-
-from ..cli import BadInput
 
 
 def add_parser(sub, name: str) -> None:
@@ -17,12 +16,11 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav.room import RoomFileError
     from safenav_recipes.evaluate import run_from_args
     from safenav_recipes.evaluation import EvaluationError
 
     try:
         run_from_args(args)
-    except (EvaluationError, RoomFileError) as e:
+    except EvaluationError as e:  # a ValueError of its own, not (yet) an InputError
         raise BadInput(str(e)) from None
     return 0

@@ -19,17 +19,14 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_recipes.checkpoint import CheckpointError
     from safenav_recipes.export_onnx import ExportMismatch, export_onnx
-    from safenav_recipes.run_lock import OutFolderError, check_out_file
+    from safenav_recipes.run_lock import check_out_file
 
     if not args.tol > 0:
         raise BadInput(f"--tol must be > 0, got {args.tol}")
     try:
         check_out_file(args.out, "OUT")
         result = export_onnx(args.checkpoint, args.out, tol=args.tol)
-    except (CheckpointError, OutFolderError) as e:
-        raise BadInput(str(e)) from None
     except ExportMismatch as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_FAILED

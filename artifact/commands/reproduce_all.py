@@ -47,22 +47,16 @@ def add_parser(sub, name: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from safenav_artifact.profiles import get_profile
-    from safenav_recipes.run_lock import OutFolderError, check_out_folder, hold_folder
+    from safenav_recipes.run_lock import check_out_folder, hold_folder
 
-    try:
-        profile = get_profile(args.profile)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
+    profile = get_profile(args.profile)
     if args.jobs < 1:
         raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
-    try:
-        out = check_out_folder(Path(args.out or Path("runs") / "reproduce" / profile.name))
-        reference = _reference(args, profile.name, out)
-        # One pipeline per folder; its training steps lock their own run folders below it.
-        with contextlib.nullcontext() if args.dry_run else hold_folder(out):
-            return _run(args, profile, out, reference)
-    except OutFolderError as e:
-        raise BadInput(str(e)) from None
+    out = check_out_folder(Path(args.out or Path("runs") / "reproduce" / profile.name))
+    reference = _reference(args, profile.name, out)
+    # One pipeline per folder; its training steps lock their own run folders below it.
+    with contextlib.nullcontext() if args.dry_run else hold_folder(out):
+        return _run(args, profile, out, reference)
 
 
 def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -> int:
@@ -143,13 +137,10 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
     write_report(out, profile.as_dict())
     comparison = None
     if reference is not None:
-        from safenav_artifact.compare import CompareError, compare_folders, format_comparison
+        from safenav_artifact.compare import compare_folders, format_comparison
 
         print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
-        try:
-            comparison = compare_folders(reference, out)
-        except CompareError as e:
-            raise BadInput(str(e)) from None
+        comparison = compare_folders(reference, out)
     if args.json:
         print(json.dumps({**manifest, "comparison": comparison and comparison.as_dict()}, sort_keys=True))
     else:
@@ -168,7 +159,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
 
 def _reference(args: argparse.Namespace, profile: str, out: Path) -> Path | None:
     """The folder to compare with, checked before anything runs; None when there is none to compare."""
-    from safenav_artifact.compare import CompareError, check_results_folder
+    from safenav_artifact.compare import check_results_folder
 
     if args.no_compare:
         return None
@@ -180,10 +171,7 @@ def _reference(args: argparse.Namespace, profile: str, out: Path) -> Path | None
         ref = Path(args.reference)
         if _same(ref, out):
             raise BadInput(f"--reference {ref} is the output folder; compare with another folder or pass --no-compare")
-    try:
-        held = check_results_folder(ref, "reference")["profile"]["name"]
-    except CompareError as e:
-        raise BadInput(str(e)) from None
+    held = check_results_folder(ref, "reference")["profile"]["name"]
     if held != profile:
         raise BadInput(f"reference {ref} holds results of profile {held!r}, not {profile!r}; pick another --reference")
     return ref

@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from safenav_artifact.errors import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED
 
 
 def add_parser(sub, name: str) -> None:
@@ -27,17 +27,12 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_recipes.checkpoint import CheckpointError
-    from safenav_recipes.curriculum import CurriculumError
-    from safenav_recipes.run_lock import OutFolderError
-    from safenav_recipes.train import ConfigError, config_from_args, train
+    from safenav_recipes.train import config_from_args, train
     from safenav_recipes.utils_ppo import TrainingError
 
     try:
         cfg = config_from_args(args)
         summary = train(cfg, resume=args.resume, quiet=args.quiet)
-    except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
-        raise BadInput(str(e)) from None
     except TrainingError as e:
         print(f"error: training stopped: {e}", file=sys.stderr)
         return EXIT_FAILED

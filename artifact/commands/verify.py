@@ -78,10 +78,7 @@ def _problems(args, V, n_out: int):
 
     if args.property:
         return [V.read_vnnlib(f) for f in args.property]
-    try:
-        preset = get_preset(args.preset)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
+    preset = get_preset(args.preset)
     props = V.load_properties(args.properties_file)
     if args.theta.strip() == "all":
         chosen = list(props)
@@ -101,18 +98,42 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     import safenav_recipes.verification as V
-    from safenav_recipes.run_lock import OutFolderError, check_out_file, check_out_folder
+
+    modes, realizable = _checked_modes(args, V)
+    torch.set_num_threads(args.threads)
+    progress = _Progress(enabled=not args.json and sys.stderr.isatty())
+    try:
+        net, problems = _network_and_problems(args, V)
+        rows = _box_rows(args, V, net, problems, modes, progress)
+        progress.close()  # the realizable stages show their own bars; rich runs one live display at a time
+        states_info = _realizable(args, net, problems, rows) if realizable else None
+    finally:
+        progress.close()  # before any message or table, so the live display does not garble them
+    result = _result(args, net, modes, rows, states_info)
+    if args.out:
+        from safenav_recipes.atomic import write_text
+
+        write_text(args.out, json.dumps(result, indent=2, sort_keys=True) + "\n")  # the usual file mode
+    if args.json:
+        print(json.dumps(result, sort_keys=True))
+    else:
+        if modes:
+            _print_table(result)
+        if states_info is not None:
+            _print_realizable(result)
+    return 0
+
+
+def _checked_modes(args, V) -> tuple[list[str], bool]:
+    """The modes to run and whether the states are realizable ones; every option checked before any work."""
+    from safenav_recipes.run_lock import check_out_file, check_out_folder
 
     if args.threads < 1:
         raise BadInput(f"--threads must be at least 1, got {args.threads}")
-    try:  # refused before any work, not after it
-        if args.out:
-            check_out_file(args.out)
-        if args.write_vnnlib:
-            check_out_folder(args.write_vnnlib, "--write-vnnlib")
-    except OutFolderError as e:
-        raise BadInput(str(e)) from None
-    torch.set_num_threads(args.threads)
+    if args.out:
+        check_out_file(args.out)
+    if args.write_vnnlib:
+        check_out_folder(args.write_vnnlib, "--write-vnnlib")
     realizable = getattr(args, "states", "box") == "realizable"
     mode_text = args.mode if args.mode is not None else ("" if realizable else "estimate,bracket")
     modes = [m.strip() for m in mode_text.split(",") if m.strip()]
@@ -123,46 +144,51 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"--bound-method must be one of {list(V.METHODS)}")
     if args.prove_estimator not in ("sample", "interval"):
         raise BadInput("--prove-estimator must be sample or interval")
-    progress = _Progress(enabled=not args.json and sys.stderr.isatty())
-    try:
-        net = V.load_network(args.model)
-        if args.preset is None and not args.property:
-            from safenav_recipes.checkpoint import model_preset
+    return modes, realizable
 
-            args.preset = model_preset(args.model) or "paper"
-        problems = _problems(args, V, net.n_out)
+
+def _network_and_problems(args, V):
+    """The network and the properties checked against its sizes (written as VNN-LIB with --write-vnnlib)."""
+    net = V.load_network(args.model)
+    if args.preset is None and not args.property:
+        from safenav_recipes.checkpoint import model_preset
+
+        args.preset = model_preset(args.model) or "paper"
+    problems = _problems(args, V, net.n_out)
+    for p in problems:
+        V.check_dimensions(p, net.n_in, net.n_out)
+    if args.write_vnnlib:
+        Path(args.write_vnnlib).mkdir(parents=True, exist_ok=True)
         for p in problems:
-            V.check_dimensions(p, net.n_in, net.n_out)
-        if args.write_vnnlib:
-            Path(args.write_vnnlib).mkdir(parents=True, exist_ok=True)
-            for p in problems:
-                V.write_vnnlib(p, Path(args.write_vnnlib) / f"{p.name}.vnnlib")
-        est_cfg = V.EstimateConfig(half_width=args.half_width, confidence=args.confidence, seed=args.seed)
-        progress.start(("estimate" in modes) + len(problems) * len(set(modes) - {"estimate"}))
-        estimates = (progress.run(f"estimate ({len(problems)} properties)", V.violation_rates, net, problems, est_cfg)
-                     if "estimate" in modes else [None] * len(problems))
-        rows = []
-        for p, est in zip(problems, estimates, strict=True):
-            row = {"name": p.name}
-            if isinstance(p, V.CompiledProperty):
-                row["prove_form"] = p.prove_notation()
-            if est is not None:
-                row["estimate"] = asdict(est)
-            if "bracket" in modes:
-                cfg = V.BracketConfig(time_budget=args.time_budget, max_boxes=args.max_boxes, method=args.bound_method)
-                row["bracket"] = asdict(progress.run(f"{p.name}: bracket", V.certified_bracket, net, p, cfg))
-            if "prove" in modes:
-                cfg = V.ProveConfig(estimator=args.prove_estimator, time_budget=args.time_budget, seed=args.seed)
-                row["prove"] = asdict(progress.run(f"{p.name}: ProVe", V.prove_violation_rate, net, p, cfg))
-            rows.append(row)
-        progress.close()  # the realizable stages show their own bars; rich runs one live display at a time
-        states_info = _realizable(args, net, problems, rows) if realizable else None
-    except V.VerificationInputError as e:
-        raise BadInput(str(e)) from None
-    except ValueError as e:  # configuration values out of range
-        raise BadInput(str(e)) from None
-    finally:
-        progress.close()  # before any message or table, so the live display does not garble them
+            V.write_vnnlib(p, Path(args.write_vnnlib) / f"{p.name}.vnnlib")
+    return net, problems
+
+
+def _box_rows(args, V, net, problems, modes: list[str], progress: _Progress) -> list[dict]:
+    """One row per property: the estimate, bracket and ProVe answers over its input box, as --mode asks."""
+    est_cfg = V.EstimateConfig(half_width=args.half_width, confidence=args.confidence, seed=args.seed)
+    progress.start(("estimate" in modes) + len(problems) * len(set(modes) - {"estimate"}))
+    estimates = (progress.run(f"estimate ({len(problems)} properties)", V.violation_rates, net, problems, est_cfg)
+                 if "estimate" in modes else [None] * len(problems))
+    rows = []
+    for p, est in zip(problems, estimates, strict=True):
+        row = {"name": p.name}
+        if isinstance(p, V.CompiledProperty):
+            row["prove_form"] = p.prove_notation()
+        if est is not None:
+            row["estimate"] = asdict(est)
+        if "bracket" in modes:
+            cfg = V.BracketConfig(time_budget=args.time_budget, max_boxes=args.max_boxes, method=args.bound_method)
+            row["bracket"] = asdict(progress.run(f"{p.name}: bracket", V.certified_bracket, net, p, cfg))
+        if "prove" in modes:
+            cfg = V.ProveConfig(estimator=args.prove_estimator, time_budget=args.time_budget, seed=args.seed)
+            row["prove"] = asdict(progress.run(f"{p.name}: ProVe", V.prove_violation_rate, net, p, cfg))
+        rows.append(row)
+    return rows
+
+
+def _result(args, net, modes: list[str], rows: list[dict], states_info: dict | None) -> dict:
+    """The JSON result: the model, the settings and the rows."""
     result = {
         "model": str(args.model),
         "network": net.describe(),
@@ -174,19 +200,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if states_info is not None:
         result["states"] = states_info
-    text = json.dumps(result, indent=2, sort_keys=True)
-    if args.out:
-        from safenav_recipes.atomic import write_text
-
-        write_text(args.out, text + "\n")  # the usual file mode, like every other output
-    if args.json:
-        print(json.dumps(result, sort_keys=True))
-    else:
-        if modes:
-            _print_table(result)
-        if states_info is not None:
-            _print_realizable(result)
-    return 0
+    return result
 
 
 class _Progress:
@@ -328,7 +342,6 @@ def _realizable(args, net, problems, rows) -> dict:
 
     import safenav_recipes.verification as V
     from safenav.preset import get_preset
-    from safenav.room import RoomFileError
     from safenav_recipes.evaluation import TEST_ROOMS
     from safenav_recipes.verification import certify as C
     from safenav_recipes.verification import realizable as R
@@ -338,14 +351,13 @@ def _realizable(args, net, problems, rows) -> dict:
     for name in ("realizable_states", "certify_states", "max_candidates"):
         if getattr(args, name) < 1:
             raise BadInput(f"--{name.replace('_', '-')} must be at least 1")
+    if args.seed < 0:  # numpy's own error would not name the option
+        raise BadInput(f"--seed must be at least 0 with --states realizable, got {args.seed}")
     preset = get_preset(args.preset)
     by_name = {p.name: p for p in V.load_properties(args.properties_file)}
     pres = [R.Precondition.of(by_name[p.name], preset) for p in problems]
     t0 = time.perf_counter()
-    try:
-        sampler = R.StateSampler(args.room or list(TEST_ROOMS), preset)
-    except RoomFileError as e:
-        raise BadInput(str(e)) from None
+    sampler = R.StateSampler(args.room or list(TEST_ROOMS), preset)
     cfg = R.SampleConfig(target=args.realizable_states, max_candidates=args.max_candidates, seed=args.seed)
     with _progress("drawing realizable states") as cb:
         state_set = R.sample_states(sampler, pres, cfg, progress=cb)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from ..errors import InputError
 
-class VerificationInputError(ValueError):
+
+class VerificationInputError(InputError):
     """A malformed property file, an unsupported network operator or mismatched sizes.
 
     The message names what to fix (the operator, the dimensions or the line); the
-    `artifact verify` command turns it into a BadInput (exit code 2).
+    `artifact` command line exits with code 2 on it.
     """

@@ -23,6 +23,7 @@ import torch
 from scipy import stats
 
 from ..intervals import clopper_pearson
+from .errors import VerificationInputError
 from .network import Network, apply_activation
 from .spec import Problem, box_arrays, check_dimensions
 
@@ -66,7 +67,7 @@ class Estimate:
 def sample_count(half_width: float, confidence: float) -> int:
     """Worst-case (p = 1/2) sample count for the requested half-width."""
     if not (0 < half_width < 0.5 and 0 < confidence < 1):
-        raise ValueError("need 0 < half_width < 0.5 and 0 < confidence < 1")
+        raise VerificationInputError("need 0 < half_width < 0.5 and 0 < confidence < 1")
     z = stats.norm.ppf(0.5 + confidence / 2)
     return math.ceil(z * z / (4 * half_width * half_width))
 

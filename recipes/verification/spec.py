@@ -16,6 +16,8 @@ from typing import Protocol
 
 import numpy as np
 
+from .errors import VerificationInputError
+
 
 @dataclass(frozen=True, eq=False)
 class UnsafeRegion:
@@ -128,14 +130,12 @@ def box_arrays(problem: Problem) -> tuple[np.ndarray, np.ndarray]:
     lo = np.asarray(problem.lower, dtype=np.float64)
     hi = np.asarray(problem.upper, dtype=np.float64)
     if lo.shape != hi.shape or np.any(hi < lo):
-        raise ValueError(f"{problem.name}: empty or malformed input box")
+        raise VerificationInputError(f"{problem.name}: empty or malformed input box")
     return lo, hi
 
 
 def check_dimensions(problem: Problem, n_in: int, n_out: int) -> None:
     """Raise a clear error when the property does not fit the network."""
-    from .errors import VerificationInputError
-
     if len(problem.lower) != n_in:
         raise VerificationInputError(
             f"property {problem.name!r} has {len(problem.lower)} inputs but the network has {n_in}"
