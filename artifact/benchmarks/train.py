@@ -104,6 +104,28 @@ class _Clock:
         self.wall[phase] = self.wall.get(phase, 0.0) + 1000 * wall
         self.cpu[phase] = self.cpu.get(phase, 0.0) + 1000 * cpu
 
+    def subtract_children(self) -> None:
+        """A parent's own time = its total minus its children's totals (see _NESTED)."""
+        for d in (self.wall, self.cpu):
+            total = dict(d)
+            for child, parent in _NESTED.items():
+                if child in total:
+                    d[parent] -= total[child]
+
+
+_NESTED = {"collect: PhysX scene.step": "collect: NavWorld.step (rest: actions, reward, outcome)",
+           "collect: lidar + observation": "collect: NavWorld.step (rest: actions, reward, outcome)",
+           "collect: NavWorld.step (rest: actions, reward, outcome)": "collect: env _step (rest: TensorDict output)",
+           "collect: env _step (rest: TensorDict output)": "collect: TorchRL collector and env.step (rest)",
+           "collect: env _reset (respawns)": "collect: TorchRL collector and env.step (rest)",
+           "collect: policy (actor MLP, Categorical sample)": "collect: TorchRL collector and env.step (rest)",
+           "update: MC returns": "update: rest (gathers, bookkeeping, logging)",
+           "update: GAE (critic on obs and next obs)": "update: rest (gathers, bookkeeping, logging)",
+           "update: ClipPPOLoss forward (actor, critic, log-probs, entropy)": "update: rest (gathers, bookkeeping, logging)",
+           "update: backward": "update: rest (gathers, bookkeeping, logging)",
+           "update: Adam step": "update: rest (gathers, bookkeeping, logging)"}
+"""Phase -> the phase it runs inside (whose reported time leaves it out)."""
+
 
 def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     """Where the milliseconds of one 6000-step batch go: collection and update, split by phase.
@@ -135,31 +157,8 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     clock = _Clock()
     it = iter(collector)
     U.ppo_update(next(it), adv, loss_module, optim, cfg)  # warm-up: first-call costs are not per batch
-    w = env.world
-    clock.wrap(w.scene.scene, "step", "collect: PhysX scene.step")
-    clock.wrap(w, "observe", "collect: lidar + observation")
-    clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
-    clock.wrap(env, "_step", "collect: env _step (rest: TensorDict output)")
-    clock.wrap(env, "_reset", "collect: env _reset (respawns)")
-    clock.wrap(policy, "forward", "collect: policy (actor MLP, Categorical sample)")
-    clock.wrap(U, "mc_returns", "update: MC returns")
-    if adv is not None:
-        clock.wrap(adv, "forward", "update: GAE (critic on obs and next obs)")
-    clock.wrap(loss_module, "forward", "update: ClipPPOLoss forward (actor, critic, log-probs, entropy)")
     backward = torch.Tensor.backward
-    clock.wrap(torch.Tensor, "backward", "update: backward")
-    clock.wrap(optim, "step", "update: Adam step")
-    nested = {"collect: PhysX scene.step": "collect: NavWorld.step (rest: actions, reward, outcome)",
-              "collect: lidar + observation": "collect: NavWorld.step (rest: actions, reward, outcome)",
-              "collect: NavWorld.step (rest: actions, reward, outcome)": "collect: env _step (rest: TensorDict output)",
-              "collect: env _step (rest: TensorDict output)": "collect: TorchRL collector and env.step (rest)",
-              "collect: env _reset (respawns)": "collect: TorchRL collector and env.step (rest)",
-              "collect: policy (actor MLP, Categorical sample)": "collect: TorchRL collector and env.step (rest)",
-              "update: MC returns": "update: rest (gathers, bookkeeping, logging)",
-              "update: GAE (critic on obs and next obs)": "update: rest (gathers, bookkeeping, logging)",
-              "update: ClipPPOLoss forward (actor, critic, log-probs, entropy)": "update: rest (gathers, bookkeeping, logging)",
-              "update: backward": "update: rest (gathers, bookkeeping, logging)",
-              "update: Adam step": "update: rest (gathers, bookkeeping, logging)"}
+    _wrap_phases(clock, env, policy, adv, loss_module, optim)
     totals = {"collect": 0.0, "update": 0.0}
     try:
         for _ in range(batches):
@@ -175,14 +174,31 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     finally:
         torch.Tensor.backward = backward
         collector.shutdown()
-    for d in (clock.wall, clock.cpu):  # a parent's own time = its total minus its children's totals
-        total = dict(d)
-        for child, parent in nested.items():
-            if child in total:
-                d[parent] -= total[child]
+    clock.subtract_children()
     rows = {ph: {"wall_ms": round(clock.wall[ph] / batches, 1), "cpu_ms": round(clock.cpu[ph] / batches, 1)}
             for ph in sorted(clock.wall)}
     return {"learner": args.learner, "preset": args.preset, "num_envs": cfg.num_envs,
             "frames_per_batch": cfg.frames_per_batch, "batches": batches, "per_batch": rows,
             "collect_wall_ms": round(totals["collect"], 1), "update_wall_ms": round(totals["update"], 1),
             "gradient_steps_per_batch": cfg.epochs * (cfg.frames_per_batch // cfg.minibatch)}
+
+
+def _wrap_phases(clock: _Clock, env, policy, adv, loss_module, optim) -> None:
+    """Time every phase of collection and update; the caller restores torch.Tensor.backward."""
+    import torch
+
+    from safenav_recipes import utils_ppo as U
+
+    w = env.world
+    clock.wrap(w.scene.scene, "step", "collect: PhysX scene.step")
+    clock.wrap(w, "observe", "collect: lidar + observation")
+    clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
+    clock.wrap(env, "_step", "collect: env _step (rest: TensorDict output)")
+    clock.wrap(env, "_reset", "collect: env _reset (respawns)")
+    clock.wrap(policy, "forward", "collect: policy (actor MLP, Categorical sample)")
+    clock.wrap(U, "mc_returns", "update: MC returns")
+    if adv is not None:
+        clock.wrap(adv, "forward", "update: GAE (critic on obs and next obs)")
+    clock.wrap(loss_module, "forward", "update: ClipPPOLoss forward (actor, critic, log-probs, entropy)")
+    clock.wrap(torch.Tensor, "backward", "update: backward")
+    clock.wrap(optim, "step", "update: Adam step")

@@ -28,10 +28,12 @@ from safenav_artifact.errors import EXIT_FAILED, BadInput
 
 
 def add_parser(sub, name: str) -> None:
+    from safenav_artifact.profiles import PROFILES  # torch-free: --help stays fast
+
     p = sub.add_parser(name, help="run the whole pipeline: train, evaluate, verify, report", description=__doc__)
-    p.add_argument("--profile", default="paper",
-                   help="paper (the paper's budgets; default), quick (a pipeline check, minutes), paper-normalised "
-                        "(the paper's budgets, progress in normalised distance) or released (the authors' build)")
+    listed = "; ".join(f"{key} ({p.description})" if p.description else key for key, p in PROFILES.items())
+    p.add_argument("--profile", default="paper", metavar="PROFILE",
+                   help=f"which scale of the pipeline to run (default: paper): {listed}".replace("%", "%%"))
     p.add_argument("--jobs", type=int, default=2, help="steps run at once (default: 2, this machine's cores)")
     p.add_argument("--out", default=None,
                    help="output folder (default: runs/reproduce/<profile>; results/<profile> refreshes the reference)")
@@ -60,27 +62,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -> int:
-    from safenav_artifact.pipeline import Pipeline, StepFailed, code_version, machine
+    from safenav_artifact.pipeline import Pipeline, code_version, machine
     from safenav_artifact.steps import build_steps
     from safenav_recipes.atomic import write_json
-    from safenav_recipes.run_lock import LOCK_NAME
 
     manifest_path = out / "manifest.json"
-    if manifest_path.exists():
-        try:
-            held = json.loads(manifest_path.read_text())
-            held = held.get("profile", {}) if isinstance(held, dict) else None
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            held = None
-        if not isinstance(held, dict):
-            raise BadInput(f"{manifest_path} is damaged (not a manifest of this pipeline); "
-                           "pick another --out, or remove the folder to start over")
-        if held.get("name") != profile.name:
-            raise BadInput(f"{out} holds results of profile {held.get('name')!r}, not {profile.name!r}; "
-                           "pick another --out")
-    elif out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
-        raise BadInput(f"{out} is not empty and holds no manifest.json of this pipeline; pick another --out")
-
+    _check_held_results(out, manifest_path, profile.name)
     pipeline = Pipeline(build_steps(profile), out)
     pending = pipeline.pending()
     if args.dry_run:
@@ -97,7 +84,57 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
     manifest = {"profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
                 "status": "incomplete", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     write_json(manifest_path, manifest)
+    records = _run_steps(args, pipeline, pending)
+    if records is None:
+        return EXIT_FAILED
+    manifest.update({
+        "status": "complete", "wall_s_this_run": round(time.time() - started, 1),
+        "step_keys": pipeline.keys,
+        "step_seconds": {sid: rec["seconds"] for sid, rec in records.items()},
+        "total_step_seconds": round(sum(rec["seconds"] for rec in records.values()), 1),
+        "seeds": {"train": list(profile.train_seeds), "eval": list(profile.eval_seeds)},
+        "code_versions": sorted({rec["code_version"] for rec in records.values()}),
+    })
+    write_json(manifest_path, manifest)
+    # The report reads the manifest's step times; regenerate it now that they are final.
+    from safenav_artifact.report import write_report
+
+    write_report(out, profile.as_dict())
+    comparison = None
+    if reference is not None:
+        from safenav_artifact.compare import compare_folders
+
+        print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
+        comparison = compare_folders(reference, out)
+    _print_outcome(args, profile.name, out, manifest, comparison)
+    return 0 if comparison is None or comparison.ok else EXIT_FAILED
+
+
+def _check_held_results(out: Path, manifest_path: Path, profile: str) -> None:
+    """Refuse an output folder that holds another profile's results, a damaged manifest or stray files."""
+    from safenav_recipes.run_lock import LOCK_NAME
+
+    if manifest_path.exists():
+        try:
+            held = json.loads(manifest_path.read_text())
+            held = held.get("profile", {}) if isinstance(held, dict) else None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            held = None
+        if not isinstance(held, dict):
+            raise BadInput(f"{manifest_path} is damaged (not a manifest of this pipeline); "
+                           "pick another --out, or remove the folder to start over")
+        if held.get("name") != profile:
+            raise BadInput(f"{out} holds results of profile {held.get('name')!r}, not {profile!r}; "
+                           "pick another --out")
+    elif out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()):
+        raise BadInput(f"{out} is not empty and holds no manifest.json of this pipeline; pick another --out")
+
+
+def _run_steps(args: argparse.Namespace, pipeline, pending) -> dict | None:
+    """Run the pending steps with a progress bar; the step records, or None when a step failed or the disk filled."""
     from tqdm import tqdm
+
+    from safenav_artifact.pipeline import StepFailed
 
     bar = tqdm(total=len(pipeline.steps), initial=len(pipeline.steps) - len(pending), unit="step",
                disable=None, file=sys.stderr)
@@ -114,47 +151,33 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         print(f"error: {e}\n{e.details}", file=sys.stderr)
         if "No space left" in e.details or "ENOSPC" in e.details:
             print("error: the disk is full; finished steps are kept, free space and rerun", file=sys.stderr)
-        return EXIT_FAILED
+        return None
     except OSError as e:
         bar.close()
         if e.errno == errno.ENOSPC:
             print("error: the disk is full; finished steps are kept, free space and rerun", file=sys.stderr)
-            return EXIT_FAILED
+            return None
         raise
     bar.close()
-    manifest.update({
-        "status": "complete", "wall_s_this_run": round(time.time() - started, 1),
-        "step_keys": pipeline.keys,
-        "step_seconds": {sid: rec["seconds"] for sid, rec in records.items()},
-        "total_step_seconds": round(sum(rec["seconds"] for rec in records.values()), 1),
-        "seeds": {"train": list(profile.train_seeds), "eval": list(profile.eval_seeds)},
-        "code_versions": sorted({rec["code_version"] for rec in records.values()}),
-    })
-    write_json(manifest_path, manifest)
-    # The report reads the manifest's step times; regenerate it now that they are final.
-    from safenav_artifact.report import write_report
+    return records
 
-    write_report(out, profile.as_dict())
-    comparison = None
-    if reference is not None:
-        from safenav_artifact.compare import compare_folders, format_comparison
 
-        print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
-        comparison = compare_folders(reference, out)
+def _print_outcome(args: argparse.Namespace, profile: str, out: Path, manifest: dict, comparison) -> None:
+    """The final manifest and comparison (JSON), or where the report is and how the outputs compare."""
     if args.json:
         print(json.dumps({**manifest, "comparison": comparison and comparison.as_dict()}, sort_keys=True))
-    else:
-        print(f"done: {out}/REPORT.md")
-        from safenav_artifact.tracking import sync_hint
+        return
+    print(f"done: {out}/REPORT.md")
+    from safenav_artifact.compare import format_comparison
+    from safenav_artifact.tracking import sync_hint
 
-        hint = sync_hint(out)
-        if hint:
-            print(hint, file=sys.stderr)
-        if comparison is not None:
-            print(format_comparison(comparison))
-        elif not args.no_compare:
-            print(f"not compared: {_no_reference(args, profile.name, out)}")
-    return 0 if comparison is None or comparison.ok else EXIT_FAILED
+    hint = sync_hint(out)
+    if hint:
+        print(hint, file=sys.stderr)
+    if comparison is not None:
+        print(format_comparison(comparison))
+    elif not args.no_compare:
+        print(f"not compared: {_no_reference(args, profile, out)}")
 
 
 def _reference(args: argparse.Namespace, profile: str, out: Path) -> Path | None:
