@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 from safenav_recipes.errors import InputError
 from safenav_recipes.protocol import TEST_ROOMS
@@ -48,6 +48,8 @@ class Profile:
     """Named learner of the trainings (safenav_recipes.learners): "artifact" or "authors"."""
     curricula: tuple[tuple[str, str], ...] = ()
     """(method, curriculum) pairs where a method trains another curriculum than its own, e.g. ("tol", "tol-authors")."""
+    description: str = field(default="", compare=False)
+    """One line on what the profile runs, for `artifact reproduce-all --help`; not part of the results' records."""
 
     def curriculum(self, method: str) -> str:
         """The curriculum a method trains in this profile (its own unless `curricula` says otherwise)."""
@@ -55,6 +57,7 @@ class Profile:
 
     def as_dict(self) -> dict:
         d = asdict(self)
+        del d["description"]  # words, not a setting: the records of every run keep their keys
         if d["preset"] == "paper":
             # Left out for the default, so the records of runs made before presets were a profile field
             # (results/paper, results/quick) keep their keys.
@@ -69,6 +72,7 @@ PAPER = Profile(
     name="paper", train_profile="paper", methods=("e2e", "tol", "ft"), train_seeds=(0, 1, 2),
     eval_rooms=TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=1000, eval_model="best",
     verify_models=5, verify_half_width=0.001, verify_confidence=0.99, bracket_boxes=8192,
+    description="the paper's budgets and protocol, 3 methods x 3 seeds, 1000 episodes per room and seed",
 )
 
 QUICK = Profile(
@@ -76,19 +80,25 @@ QUICK = Profile(
     eval_rooms=TEST_ROOMS, eval_seeds=(0, 1, 2), eval_episodes=40, eval_model="best",
     verify_models=5, verify_half_width=0.005, verify_confidence=0.99, bracket_boxes=2048,
     realizable_states=2_000, certify_states=200,
+    description="a pipeline check in minutes, 1/100 of the budgets and 40 episodes per room and seed",
 )
 
 # The paper's protocol in the other worlds: the same budgets (1M / 2M / 3M, E2E 6M), seeds, rooms and
 # verification; only the preset differs. Results go to results/<name>/.
-PAPER_NORMALISED = replace(PAPER, name="paper-normalised", preset="paper-normalised")
-"""The paper preset with its other progress unit (10 x the change of distance / 67.9 m)."""
-RELEASED = replace(PAPER, name="released", preset="released", reference_policies=True)
-"""The authors' build: 17 x 3 rays, the build's actions, 2 x 64 network, -30 / +100 / 0.4 per metre, 1500 steps."""
-
-AUTHORS = replace(PAPER, name="authors", preset="released", learner="authors", train_seeds=(0,),
-                  curricula=(("tol", "tol-authors"),))
-"""The authors' learner in the build's world, ToL as their code ran it; one seed per method (it costs about
-six times the artifact learner's time per step)."""
+PAPER_NORMALISED = replace(
+    PAPER, name="paper-normalised", preset="paper-normalised",
+    description="the paper's, progress in normalised distance: 10 x the change of distance / 67.9 m",
+)
+RELEASED = replace(
+    PAPER, name="released", preset="released", reference_policies=True,
+    description="the paper's in the authors' build: 17 x 3 rays, its actions, a 2 x 64 network, "
+                "-30 / +100 / 0.4 per metre, 1500 steps; the authors' networks beside",
+)
+AUTHORS = replace(
+    PAPER, name="authors", preset="released", learner="authors", train_seeds=(0,), curricula=(("tol", "tol-authors"),),
+    # One seed: the authors' learner costs about six times the artifact learner's time per step.
+    description="the authors' learner in the build's world, ToL as their code ran it, one seed per method",
+)
 
 PROFILES = {p.name: p for p in (PAPER, QUICK, PAPER_NORMALISED, RELEASED, AUTHORS)}
 

@@ -167,3 +167,18 @@ def test_a_dependency_cycle_is_refused_when_the_pipeline_is_built(tmp_path):
              Step("c", "tests.pipeline_steps:noop", {}, deps=("b",))]
     with pytest.raises(ValueError, match=r"dependency cycle: (a|b|c) -> (a|b|c) -> (a|b|c) -> (a|b|c)"):
         Pipeline(steps, tmp_path)
+
+
+def test_reproduce_all_help_lists_every_profile_with_its_description():
+    import argparse
+
+    from safenav_artifact.cli import build_parser
+    from safenav_artifact.profiles import AUTHORS, PAPER_NORMALISED, PROFILES, RELEASED
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    text = " ".join(sub.choices["reproduce-all"].format_help().split())
+    for name, profile in PROFILES.items():  # the shipped ones, and any a test registered
+        assert "description" not in profile.as_dict()
+        assert (f"{name} ({profile.description})" if profile.description else f"; {name}") in text
+    for profile in (PAPER, QUICK, PAPER_NORMALISED, RELEASED, AUTHORS):
+        assert profile.description, profile.name
