@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from .errors import InputError
 from .robots import RB_KAIROS
 
 
@@ -251,4 +252,4 @@ def get_preset(name: str) -> Preset:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None
+        raise InputError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None

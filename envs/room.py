@@ -20,6 +20,7 @@ import shapely
 from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
+from .errors import InputError
 from .robots import RB_KAIROS
 
 ROOMS_DIR: Traversable = resources.files(__package__) / "rooms"
@@ -30,7 +31,7 @@ ROBOT_WIDTH = RB_KAIROS.width
 ROBOT_LENGTH = RB_KAIROS.length
 
 
-class RoomFileError(ValueError):
+class RoomFileError(InputError):
     """A room file that cannot be used; the message names the file and the field."""
 
 

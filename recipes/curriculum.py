@@ -23,6 +23,8 @@ from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
+from .errors import InputError
+
 CURRICULA_DIR: Traversable = resources.files(__package__) / "curricula"
 """The shipped curricula (e2e, tol, ft, tol-authors), as package data."""
 METHODS = ("e2e", "tol", "ft", "tol-authors")
@@ -30,7 +32,7 @@ PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
 """Budget scale per profile."""
 
 
-class CurriculumError(ValueError):
+class CurriculumError(InputError):
     """A curriculum that cannot be trained; the message names the file and the stage."""
 
 

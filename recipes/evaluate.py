@@ -134,15 +134,13 @@ def _print_table(result: EvalResult) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from safenav.room import RoomFileError
-
-    from .evaluation import EvaluationError
+    from safenav.errors import InputError
 
     parser = argparse.ArgumentParser(description=__doc__)
     add_arguments(parser)
     try:
         run_from_args(parser.parse_args(argv))
-    except (EvaluationError, RoomFileError) as e:
+    except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

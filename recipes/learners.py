@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .errors import InputError
+
 AUTHORS: dict[str, Any] = {
     # Rooms stepped together. The authors ran ONE stream of 6000 steps per update; 4 rooms x 1500 steps
     # keep a batch of whole 1500-step episodes' length per row and only 4 row ends instead of 1.
@@ -45,5 +47,5 @@ LEARNERS: dict[str, dict[str, Any]] = {"artifact": {}, "authors": AUTHORS}
 def learner_overrides(name: str) -> dict[str, Any]:
     """The `TrainConfig` fields learner `name` sets, `learner` itself included."""
     if name not in LEARNERS:
-        raise ValueError(f"unknown learner {name!r}; known learners: {list(LEARNERS)}")
+        raise InputError(f"unknown learner {name!r}; known learners: {list(LEARNERS)}")
     return {**LEARNERS[name], "learner": name}

@@ -28,8 +28,8 @@ from safenav.preset import get_preset
 
 from .checkpoint import CheckpointError
 from .curriculum import METHODS, PROFILES, Curriculum, CurriculumError, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
+from .errors import InputError
 from .run_dir import N_BEST, RunDir, config_hash  # noqa: F401 (N_BEST: re-exported)
-from .run_lock import OutFolderError
 from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
     ArtifactTrainArgs,
     ConfigError,
@@ -260,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parse_args(argv, prog="python -m safenav_recipes.train", description=__doc__)
         summary = train(args.train_config(), resume=args.resume, quiet=args.quiet)
-    except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
+    except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(json.dumps({k: summary[k] for k in ("method", "seed", "steps", "steps_per_s", "final")}, default=str))

@@ -18,10 +18,11 @@ import tyro
 from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, PrimitiveTypeInfo
 
 from .curriculum import METHODS, PROFILES
+from .errors import InputError
 from .learners import LEARNERS, learner_overrides
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A training configuration that cannot be run; the message names the field."""
 
 

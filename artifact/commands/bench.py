@@ -32,14 +32,7 @@ def add_parser(sub, name: str) -> None:
 
 def _runner(mod):
     def run(args: argparse.Namespace) -> int:
-        from safenav_artifact.errors import BadInput
-
-        try:
-            result = mod.run(args)
-        except ValueError as e:  # the project's input errors are ValueErrors of its own modules
-            if not type(e).__module__.startswith("safenav"):
-                raise
-            raise BadInput(str(e)) from None
+        result = mod.run(args)
         if args.json:
             print(json.dumps(result, sort_keys=True))
         else:

@@ -6,8 +6,6 @@ import argparse
 
 from safenav_recipes.evaluate import add_arguments
 
-from ..cli import BadInput
-
 
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="success / collision / timeout rates and path deviation per room",
@@ -17,12 +15,7 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav.room import RoomFileError
     from safenav_recipes.evaluate import run_from_args
-    from safenav_recipes.evaluation import EvaluationError
 
-    try:
-        run_from_args(args)
-    except (EvaluationError, RoomFileError) as e:
-        raise BadInput(str(e)) from None
+    run_from_args(args)  # bad input raises an InputError: exit 2 (cli.main)
     return 0

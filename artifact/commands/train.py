@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from safenav_artifact.errors import EXIT_FAILED, BadInput
+from safenav_artifact.errors import EXIT_FAILED
 
 
 def add_parser(sub, name: str) -> None:
@@ -26,28 +26,16 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_recipes.train_config import (  # torch-free: --help stays fast
-        ArtifactTrainArgs,
-        ConfigError,
-        parse_args,
-    )
+    from safenav_recipes.train_config import ArtifactTrainArgs, parse_args  # torch-free: --help stays fast
 
-    try:
-        opts = parse_args(args.options, prog="artifact train", description=__doc__, command=ArtifactTrainArgs)
-    except ConfigError as e:
-        raise BadInput(str(e)) from None
+    opts = parse_args(args.options, prog="artifact train", description=__doc__, command=ArtifactTrainArgs)
 
-    from safenav_recipes.checkpoint import CheckpointError
-    from safenav_recipes.curriculum import CurriculumError
-    from safenav_recipes.run_lock import OutFolderError
     from safenav_recipes.train import train
     from safenav_recipes.utils_ppo import TrainingError
 
     try:
         cfg = opts.train_config()
         summary = train(cfg, resume=opts.resume, quiet=opts.quiet)
-    except (ConfigError, CurriculumError, CheckpointError, OutFolderError) as e:
-        raise BadInput(str(e)) from None
     except TrainingError as e:
         print(f"error: training stopped: {e}", file=sys.stderr)
         return EXIT_FAILED

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..protocol import TEST_ROOMS
 
 
-class EvaluationError(ValueError):
+class EvaluationError(InputError):
     """Input the evaluation cannot use; the message names the file and what does not fit."""
 
 
