@@ -181,6 +181,9 @@ def _lidar(beam_angles_deg: tuple[float, ...], **readout) -> SensorLayout:
     return SensorLayout(beam_angles_deg=beam_angles_deg, max_range=RB_KAIROS.lidar_range, **readout)
 
 
+FREE_DIAGONAL = 48.0 * math.sqrt(2.0)
+"""Diagonal (m) of the rooms' free 48 x 48 m floor inside the walls: the longest robot-goal distance."""
+
 # The paper gives no speeds: ours are a brisk indoor speed, under the robot's top speed (RB_KAIROS.top_speed).
 _LINEAR = 2.0  # m/s
 _ANGULAR = math.radians(90.0)  # rad/s
@@ -189,7 +192,7 @@ PAPER = Preset(
     name="paper",
     # Goal distance over the room's free diagonal.
     sensor=_lidar(_paper_beams(), values_per_beam=1, goal_angle_encoding="unit",
-                  goal_distance_scale=48.0 * math.sqrt(2.0)),
+                  goal_distance_scale=FREE_DIAGONAL),
     # Order chosen so the paper's Theta0 "[y3,y4] < [y0,y1,y2]" reads: when an
     # obstacle is on the left, strafe-left and turn-left lose to forward,
     # strafe-right and turn-right. Backward is output 5, free in every property.
@@ -224,7 +227,7 @@ RELEASED = Preset(
     # The build does not clip distance / 25 (Vector2.Distance of the scaled positions): its upper
     # limit is the free 48 x 48 m room's diagonal, which no robot-goal pair reaches.
     sensor=_lidar(_released_beams(), values_per_beam=3, goal_angle_encoding="signed",
-                  goal_distance_scale=25.0, goal_distance_max=48.0 * math.sqrt(2.0) / 25.0),
+                  goal_distance_scale=25.0, goal_distance_max=FREE_DIAGONAL / 25.0),
     # The build teleports 0.4 m or 1.2 deg per 0.02 s step.
     actions=(
         Action("forward", forward=20.0),

@@ -120,10 +120,15 @@ def violation_rates(net: Network, problems: list[Problem], config: EstimateConfi
             counts[i] += _count(net, f, ub)
             seconds[i] += time.perf_counter() - t0
         done += b
+    return estimates(counts, seconds, n, config.confidence)
+
+
+def estimates(counts: list[int], seconds: list[float], n: int, confidence: float) -> list[Estimate]:
+    """One Estimate per property from its violation count out of n samples (exact Clopper-Pearson interval)."""
     out = []
     for k, s in zip(counts, seconds, strict=True):
-        low, high = clopper_pearson(k, n, config.confidence)
-        out.append(Estimate(k / n, low, high, k, n, config.confidence, s))
+        low, high = clopper_pearson(k, n, confidence)
+        out.append(Estimate(k / n, low, high, k, n, confidence, s))
     return out
 
 

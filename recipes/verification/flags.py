@@ -19,9 +19,8 @@ import torch
 
 from safenav.preset import Preset
 
-from ..intervals import clopper_pearson
 from .errors import VerificationInputError
-from .estimate import Estimate, EstimateConfig, sample_count, sample_violations
+from .estimate import Estimate, EstimateConfig, estimates, sample_count, sample_violations
 from .network import Network
 from .spec import Problem, box_arrays
 
@@ -97,8 +96,4 @@ def flag_valid_rates(net: Network, problems: list[Problem], preset: Preset,
                 counts[i] += int(sample_violations(net, p, x).sum())
             seconds[i] += time.perf_counter() - t0
         done += b
-    out = []
-    for k, s in zip(counts, seconds, strict=True):
-        low, high = clopper_pearson(k, n, config.confidence)
-        out.append(Estimate(k / n, low, high, k, n, config.confidence, s))
-    return out
+    return estimates(counts, seconds, n, config.confidence)
