@@ -1,6 +1,6 @@
 # The artifact as an image whose entry point is the `artifact` command:
 #   docker build -t artifact .
-#   docker run --rm -v "$PWD/results:/artifact/results" artifact reproduce-all --profile quick
+#   docker run --rm -v "$PWD/results:/artifact/results:ro" -v "$PWD/runs:/artifact/runs" artifact reproduce-all --profile quick
 # BASE_IMAGE is any Debian-like image with Python 3.11 (installed when it has none).
 # TORCH_WHEELS: a folder in the build context holding the torch CPU wheel, for
 # builds without access to download.pytorch.org (pip otherwise takes the CPU

@@ -4,7 +4,8 @@
 # the torch CPU wheel is handed to the build, so no image is pulled from a registry.
 #
 # Usage: docker/check.sh [--torch-wheel FILE] [--dry-run] [OUT]
-#   OUT            where the container's results land (default /tmp/artifact-docker-results)
+#   OUT            the container's work folder runs/ (default /tmp/artifact-docker-results); its
+#                  outputs land in OUT/reproduce/quick and are compared with the committed results/quick
 #   --torch-wheel  the torch 2.13.0 CPU wheel for Python 3.11 (or set TORCH_WHEEL); without
 #                  one, `pip download` fetches it, from TORCH_INDEX (default: the PyTorch
 #                  CPU index) and pip's own configuration (e.g. a local find-links folder)
@@ -152,14 +153,18 @@ run docker build --network host --build-arg BASE_IMAGE=local/debian:bookworm --b
 
 step "quick profile in the container"
 [ "$dry_run" = 1 ] || mkdir -p "$out"
-run docker run --rm --network host -v "$out:/artifact/results" artifact reproduce-all --profile quick
+# The committed results/ is the reference, mounted read-only; the container computes every step into
+# its work folder runs/reproduce/quick (here $out/reproduce/quick) and compares the two: exit 1 when
+# they differ beyond the tolerance, which ends this script at this stage.
+run docker run --rm --network host -v "$PWD/results:/artifact/results:ro" -v "$out:/artifact/runs" \
+    artifact reproduce-all --profile quick
 
 step "results"
 if [ "$dry_run" = 1 ]; then
     echo "dry run done: the stages above that need no engine passed" >&2
     exit 0
 fi
-for f in "$out/quick/REPORT.md" "$out/quick/tables/table1_collision_gain.csv"; do
+for f in "$out/reproduce/quick/REPORT.md" "$out/reproduce/quick/tables/table1_collision_gain.csv"; do
     [ -s "$f" ] || { echo "docker/check.sh: the container wrote no $f" >&2; exit 1; }
 done
-echo "docker check passed: $out/quick/REPORT.md"
+echo "docker check passed: the container's quick profile ($out/reproduce/quick) reproduces results/quick"

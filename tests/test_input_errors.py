@@ -84,7 +84,7 @@ def test_missing_model_exits_2_with_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "safenav_artifact.cli", "verify", "--model", "missing.onnx",
                            "--theta", "0"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2
-    assert proc.stderr.splitlines() == ["error: missing.onnx: no such file"]
+    assert proc.stderr.splitlines() == ["error: missing.onnx: checkpoint not found"]
 
 
 def _summarize_raising(error: str) -> subprocess.CompletedProcess:
