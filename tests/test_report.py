@@ -70,3 +70,24 @@ def test_one_seed_per_method_compares_networks_over_episodes_and_decides_nothing
     # With all three seeds the same folder keeps its bootstrap over seeds.
     full = {c["id"]: c for c in rules.measure_claims(load_folder(out, json.loads((out / "manifest.json").read_text())["profile"]))}
     assert "compares these trained networks" not in full["C2"]["note"]
+
+
+def test_the_summary_shows_c2_of_a_running_one_seed_condition_once_e2e_and_tol_are_evaluated(tmp_path):
+    # An `authors`-like folder (one seed per method) whose E2E and ToL have finished and been evaluated,
+    # FT still training: C0 and C2 come from the finished steps, C3 and the verification claims wait.
+    quick = ROOT / "results" / "quick"
+    running = tmp_path / "authors"
+    profile = json.loads((quick / "manifest.json").read_text())["profile"] | {"train_seeds": [0]}
+    (running / "runs").mkdir(parents=True)
+    (running / "manifest.json").write_text(json.dumps({"profile": profile, "status": "incomplete"}))
+    for m in ("e2e", "tol"):
+        shutil.copytree(quick / "runs" / f"{m}-s0", running / "runs" / f"{m}-s0")
+        shutil.copytree(quick / "eval" / f"{m}-s0", running / "eval" / f"{m}-s0")
+    write_summary(tmp_path)
+    lines = (tmp_path / "SUMMARY.md").read_text().splitlines()
+    c2 = next(line for line in lines if line.startswith("| C2:"))
+    assert "evaluated; the other steps in progress" in c2
+    c3 = next(line for line in lines if line.startswith("| C3:"))
+    assert "evaluated" not in c3 and "in progress" in c3
+    c0 = next(line for line in lines if line.startswith("| C0:"))
+    assert "1 of 1 seeds" in c0 and "**inconclusive**" in c0.split("|")[-2]  # one run: no interval

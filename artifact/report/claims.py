@@ -89,50 +89,67 @@ def collision_diff(res: FolderResults, a: str, b: str) -> tuple[float, float, fl
 
 
 def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
-    """C0..C4 for the methods this folder holds."""
-    methods = res.methods
+    """C0..C5 for the methods this folder holds."""
+    methods = set(res.methods)
     claims = []
     if "e2e" in methods:
-        claims.append(steps_claim(res))
-        final = np.array([np.nanmax(res.curves[run]["rolling_success"][-max(1, len(res.curves[run]["step"]) // 10):])
-                          for run in res.runs("e2e")])
-        mean, lo, hi = bootstrap_mean(100 * final)
-        claims.append(_claim(
-            "C1", "E2E reaches a high (> 80 %) rolling training success in finalEnv", "> 80 % within 6M steps",
-            f"{mean:.1f} % (best of the last 10 % of training)", [lo, hi],
-            above(lo, hi, 100 * E2E_TRAINING_SUCCESS), "interval above 80 %: confirmed; below: refuted", mean))
-    unseen = res.unseen
-    if {"e2e", "tol"} <= set(methods):
-        paper = paper_unseen_gain("tol", unseen)
-        eff, lo, hi, scope = collision_diff(res, "e2e", "tol")
-        verdict = directional(lo, hi, paper)
-        claims.append(_claim(
-            "C2", "ToL collides less than E2E in the unseen rooms",
-            f"E2E - ToL = {paper:.1f} pp (Table 1, mean of the unseen rooms)",
-            f"E2E - ToL = {eff:.1f} pp", [lo, hi], verdict,
-            f"interval above 0: confirmed; below the paper's {paper:.1f} pp: refuted", eff,
-            "; ".join(filter(None, [scope, _size_note(verdict, hi, paper)]))) | {"paper_effect": paper})
-    if {"e2e", "ft"} <= set(methods):
-        paper = paper_unseen_gain("ft", unseen)
-        eff, lo, hi, scope = collision_diff(res, "e2e", "ft")
-        m = EQUIVALENCE_MARGIN
-        claims.append(_claim(
-            "C3", f"FT is about as safe as E2E in the unseen rooms (within {m:.0f} pp)",
-            f"E2E - FT = {paper:.1f} pp (Table 1, mean of the unseen rooms)", f"E2E - FT = {eff:.1f} pp", [lo, hi],
-            within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff, scope))
-    if {"tol", "ft", "e2e"} <= set(methods):
+        claims += [steps_claim(res), success_claim(res)]
+    if {"e2e", "tol"} <= methods:
+        claims.append(tol_claim(res))
+    if {"e2e", "ft"} <= methods:
+        claims.append(ft_claim(res))
+    if {"tol", "ft", "e2e"} <= methods:
         claims.append(_order_claim(res, "estimate"))
         rows = [r for run in res.verify for r in res.verify[run]]
         if rows and all(r.get("realizable") and r["realizable"].get("rate") is not None for r in rows):
             claims.append(_order_claim(res, "realizable"))
-    n = len(res.profile["train_seeds"])
-    for c in claims:
-        if n < 2 and c["id"] not in ("C2", "C3"):
-            # One run per method: the bootstrap's zero-width interval would decide from a single run.
-            c["verdict"], c["ci95"] = INCONCLUSIVE, ([[math.nan] * 2] * 2 if c["id"] in ("C4", "C5") else [math.nan] * 2)
-            c["note"] = "; ".join(filter(None, [ONE_SEED_NO_INTERVAL, c["note"]]))
-        c["settle"] = what_would_settle(c, n)
-    return claims
+    return [finalise(c, len(res.profile["train_seeds"])) for c in claims]
+
+
+def finalise(claim: dict[str, Any], n_seeds: int) -> dict[str, Any]:
+    """The claim as measured over `n_seeds` training seeds: its one-seed scope and what would settle it."""
+    if n_seeds < 2 and claim["id"] not in ("C2", "C3"):
+        # One run per method: the bootstrap's zero-width interval would decide from a single run.
+        claim["verdict"] = INCONCLUSIVE
+        claim["ci95"] = [[math.nan] * 2] * 2 if claim["id"] in ("C4", "C5") else [math.nan] * 2
+        claim["note"] = "; ".join(filter(None, [ONE_SEED_NO_INTERVAL, claim["note"]]))
+    claim["settle"] = what_would_settle(claim, n_seeds)
+    return claim
+
+
+def success_claim(res: FolderResults) -> dict[str, Any]:
+    """C1: E2E's best rolling training success over the last 10 % of its training, per seed."""
+    final = np.array([np.nanmax(res.curves[run]["rolling_success"][-max(1, len(res.curves[run]["step"]) // 10):])
+                      for run in res.runs("e2e")])
+    mean, lo, hi = bootstrap_mean(100 * final)
+    return _claim(
+        "C1", "E2E reaches a high (> 80 %) rolling training success in finalEnv", "> 80 % within 6M steps",
+        f"{mean:.1f} % (best of the last 10 % of training)", [lo, hi],
+        above(lo, hi, 100 * E2E_TRAINING_SUCCESS), "interval above 80 %: confirmed; below: refuted", mean)
+
+
+def tol_claim(res: FolderResults) -> dict[str, Any]:
+    """C2: ToL collides less than E2E in the unseen rooms."""
+    paper = paper_unseen_gain("tol", res.unseen)
+    eff, lo, hi, scope = collision_diff(res, "e2e", "tol")
+    verdict = directional(lo, hi, paper)
+    return _claim(
+        "C2", "ToL collides less than E2E in the unseen rooms",
+        f"E2E - ToL = {paper:.1f} pp (Table 1, mean of the unseen rooms)",
+        f"E2E - ToL = {eff:.1f} pp", [lo, hi], verdict,
+        f"interval above 0: confirmed; below the paper's {paper:.1f} pp: refuted", eff,
+        "; ".join(filter(None, [scope, _size_note(verdict, hi, paper)]))) | {"paper_effect": paper}
+
+
+def ft_claim(res: FolderResults) -> dict[str, Any]:
+    """C3: FT is about as safe as E2E in the unseen rooms (within the equivalence margin)."""
+    paper = paper_unseen_gain("ft", res.unseen)
+    eff, lo, hi, scope = collision_diff(res, "e2e", "ft")
+    m = EQUIVALENCE_MARGIN
+    return _claim(
+        "C3", f"FT is about as safe as E2E in the unseen rooms (within {m:.0f} pp)",
+        f"E2E - FT = {paper:.1f} pp (Table 1, mean of the unseen rooms)", f"E2E - FT = {eff:.1f} pp", [lo, hi],
+        within(lo, hi, -m, m), f"interval inside +-{m:.0f} pp: confirmed; wholly outside: refuted", eff, scope)
 
 
 def what_would_settle(claim: dict[str, Any], n_seeds: int) -> str:

@@ -71,12 +71,16 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
     return FolderResults(
         out=out, profile=profile,
         curves={run: read_metrics(RunDir(out / "runs" / run).metrics) for run in runs},
-        evals={run: {row["room"]: row for row in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]}
-               for run in runs},
+        evals={run: read_eval_summary(out, run) for run in runs},
         verify={run: _verify_rows(out, run) for run in runs},
         records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
         reference=_reference(out),
     )
+
+
+def read_eval_summary(out: Path, run: str) -> dict[str, dict[str, Any]]:
+    """eval/<run>/summary.json's rows by room."""
+    return {row["room"]: row for row in json.loads((Path(out) / "eval" / run / "summary.json").read_text())["summary"]}
 
 
 def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
