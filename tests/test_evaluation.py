@@ -243,5 +243,8 @@ def test_bench_evaluate_reports_its_rates(ckpts, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["episodes"] == 6 * 3 and doc["rooms"] == 6 and doc["checkpoint"] == ckpts[0]
     assert doc["episodes_per_s"] > 0 and doc["steps_per_s"] > doc["episodes_per_s"]
-    assert doc["projected_paper_minutes"] == pytest.approx(162_000 / doc["episodes_per_s"] / 60)
+    assert doc["projected_paper_minutes_from_rate"] == pytest.approx(162_000 / doc["episodes_per_s"] / 60)
     assert 0 < doc["slot_utilization"] <= 1
+    # Steady rate and tail measured apart, in every room.
+    assert doc["steady_steps_per_s"] > 0 and doc["tail_s_per_task"] > 0 and 0 < doc["tail_share"] < 1
+    assert len(doc["per_room"]) == 6 and doc["projected_paper_minutes"] > 0

@@ -3,10 +3,20 @@
 Without --checkpoint it evaluates the committed paper run's E2E seed-0 model (its best checkpoint,
 the one the paper pipeline tests; read from results/paper under the working directory, as in a
 checkout), so the load is a trained policy's, as in the paper's evaluation; where that file is
-missing, an untrained seeded actor (long episodes: a pessimistic load). The
-projection to the paper's 162,000 episodes is made from the measured episode rate, start-up and
-each world's tail included; it is pessimistic for the paper run in one more way: every episode
-here computes its shortest path, while the paper's nine checkpoints share their episodes' paths.
+missing, an untrained seeded actor (long episodes: a pessimistic load).
+
+Each room's batched world (one task per room and worker) is timed in three parts: set-up (world
+build, first spawns), the steady part (every slot running an episode) and the tail (the queue
+empty, slots parked while the last episodes end). The projection to the paper's 162,000 episodes
+scales them to the paper pipeline's tasks: per checkpoint one task of 3 x 1000 episodes a room,
+two checkpoints at a time on the two cores; the steady rate and the episode length are each
+room's own, the set-up and tail cost what they cost here, once a task. Every episode here
+computes its shortest path; the paper run does so as well (one checkpoint per evaluation).
+`projected_paper_minutes_from_rate` is the plain extrapolation of the whole run's episode rate.
+
+--phases instead profiles one room and seed in this process: where the milliseconds of 1000
+environment steps and of one episode go (PhysX, lidar, world step, policy, spawns, shortest paths,
+the rollout's bookkeeping), in CPU ms of this thread and wall ms.
 """
 
 from __future__ import annotations
@@ -15,8 +25,21 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from .phases import Clock
+
+if TYPE_CHECKING:
+    from safenav.preset import Preset
+    from safenav.room import RoomSpec
+    from safenav_recipes.evaluation.policies import Policy
+    from safenav_recipes.evaluation.rollout import Job, PathCache
 
 PAPER_EPISODES = 3 * 3 * 6 * 3 * 1000  # methods x training seeds x rooms x eval seeds x episodes
+PAPER_CHECKPOINTS = 9  # one evaluation each (reproduce-all's evaluate steps, workers=1)
+PAPER_TASK_EPISODES = 3 * 1000  # one task per room: eval seeds x episodes
+PAPER_CORES = 2  # reproduce-all --jobs 2: two evaluations at a time
+GOAL_MINUTES = 6.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,6 +50,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-envs", type=int, default=64, help="room slots per world (default 64)")
     p.add_argument("--workers", type=int, default=0, help="worker processes (default 0 = automatic)")
     p.add_argument("--greedy", action="store_true", help="greedy actions instead of sampling")
+    p.add_argument("--phases", action="store_true",
+                   help="instead: time each phase of the episodes of one room and the first seed, in this process "
+                        "(after a warm-up of one world's worth of episodes)")
+    p.add_argument("--room", default="finalEnv", help="the room --phases runs in (default finalEnv)")
 
 
 def _untrained_checkpoint(folder: Path) -> Path:
@@ -57,15 +84,26 @@ def _paper_checkpoint() -> Path | None:
     return path if path.is_file() else None
 
 
+def _checkpoint(args: argparse.Namespace, tmp: str) -> tuple[str, str]:
+    """(path to evaluate, its name in the report)."""
+    if args.checkpoint:
+        return args.checkpoint, args.checkpoint
+    paper = _paper_checkpoint()
+    if paper is not None:
+        return str(paper), str(paper)
+    return str(_untrained_checkpoint(Path(tmp))), "untrained (seeded mlp)"
+
+
 def run(args: argparse.Namespace) -> dict:
+    if args.phases:
+        return phases(args)
     from safenav_recipes.evaluation import TEST_ROOMS, EvalConfig, evaluate, resolve_workers
 
     seeds = tuple(int(s) for s in args.seeds.split(","))
     config = EvalConfig(rooms=TEST_ROOMS, seeds=seeds, episodes=args.episodes, greedy=args.greedy,
                         num_envs=args.num_envs, workers=args.workers)
-    paper = None if args.checkpoint else _paper_checkpoint()
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt = args.checkpoint or str(paper or _untrained_checkpoint(Path(tmp)))
+        ckpt, name = _checkpoint(args, tmp)
         t0 = time.perf_counter()
         result = evaluate([ckpt], config)
         seconds = time.perf_counter() - t0
@@ -74,14 +112,19 @@ def run(args: argparse.Namespace) -> dict:
     steps = int(result.episodes["steps"].to_numpy().sum())
     outcomes = result.episodes["outcome"].to_pylist()
     eps = n / seconds
+    workers = resolve_workers(config, n)
+    rooms = _per_room(timing["tasks"])
+    tasks = timing["tasks"]
+    task_s = sum(t["setup_s"] + t["steady_s"] + t["tail_s"] for t in tasks)
+    projected = {kind: _paper_seconds(rooms, cpu=kind == "cpu") / PAPER_CORES / 60 for kind in ("wall", "cpu")}
     return {
-        "checkpoint": ckpt if args.checkpoint or paper else "untrained (seeded mlp)",
+        "checkpoint": name,
         "rooms": len(TEST_ROOMS),
         "episodes": n,
         "env_steps": steps,
         "mean_episode_steps": steps / n,
         "timeout_share": outcomes.count("timeout") / n,
-        "workers": resolve_workers(config, n),
+        "workers": workers,
         "num_envs": args.num_envs,
         "seconds": seconds,
         "episodes_per_s": eps,
@@ -91,7 +134,147 @@ def run(args: argparse.Namespace) -> dict:
         "slot_utilization": steps / timing["slot_steps"],
         # CPU the rollouts got per wall second (< workers when the cores are shared).
         "cores_used": timing["rollout_cpu_s"] / seconds,
+        # Per process: env steps a second while every slot runs, and the tail's seconds per task.
+        "steady_steps_per_s": sum(r["steady_steps"] for r in rooms.values())
+        / sum(r["steady_s"] for r in rooms.values()),
+        "steady_steps_per_cpu_s": sum(r["steady_steps"] for r in rooms.values())
+        / sum(r["steady_cpu_s"] for r in rooms.values()),
+        "tail_s_per_task": sum(t["tail_s"] for t in tasks) / len(tasks),
+        "setup_s_per_task": sum(t["setup_s"] for t in tasks) / len(tasks),
+        "tail_share": sum(t["tail_s"] for t in tasks) / task_s,
+        # Wall time outside the rooms' tasks: worker start-up, loading, the tables.
+        "startup_s": seconds - task_s / workers,
+        "per_room": {room: {"steady_steps_per_s": round(r["steady_steps"] / r["steady_s"], 1),
+                            "tail_s_per_task": round(r["tail_s"], 3), "setup_s_per_task": round(r["setup_s"], 3),
+                            "mean_episode_steps": round(r["mean_steps"], 1)} for room, r in rooms.items()},
         "paper_episodes": PAPER_EPISODES,
-        "projected_paper_minutes": PAPER_EPISODES / eps / 60,
-        "goal_minutes": 15.0,
+        "projected_paper_minutes": projected["wall"],
+        # The same with this run's CPU seconds in place of wall: what two unshared cores would take.
+        "projected_paper_minutes_cpu": projected["cpu"],
+        "projected_paper_minutes_from_rate": PAPER_EPISODES / eps / 60,
+        "goal_minutes": GOAL_MINUTES,
+        "meets_goal": projected["wall"] < GOAL_MINUTES,
+    }
+
+
+def _per_room(tasks: list[dict]) -> dict[str, dict[str, float]]:
+    """Per room, over its tasks: steady env steps and seconds (summed), and set-up, tail seconds and
+    tail env steps per task (means), mean episode steps."""
+    rooms: dict[str, list[dict]] = {}
+    for t in tasks:
+        rooms.setdefault(t["room"], []).append(t)
+    out = {}
+    for room, ts in rooms.items():
+        k = len(ts)
+        steady = sum(t["slots"] * t["steady_world_steps"] for t in ts)
+        r = {"steady_steps": steady, "mean_steps": sum(t["env_steps"] for t in ts) / sum(t["episodes"] for t in ts),
+             "tail_steps": (sum(t["env_steps"] for t in ts) - steady) / k}
+        for key in ("steady_s", "steady_cpu_s"):
+            r[key] = sum(t[key] for t in ts)
+        for key in ("setup_s", "setup_cpu_s", "tail_s", "tail_cpu_s"):
+            r[key] = sum(t[key] for t in ts) / k
+        out[room] = r
+    return out
+
+
+def _paper_seconds(rooms: dict[str, dict[str, float]], cpu: bool) -> float:
+    """Process seconds of the paper's evaluation: per checkpoint and room one task of PAPER_TASK_EPISODES."""
+    c = "_cpu" if cpu else ""
+    total = 0.0
+    for r in rooms.values():
+        steady_steps = max(0.0, PAPER_TASK_EPISODES * r["mean_steps"] - r["tail_steps"])
+        total += r[f"setup{c}_s"] + steady_steps * r[f"steady{c}_s"] / r["steady_steps"] + r[f"tail{c}_s"]
+    return PAPER_CHECKPOINTS * total
+
+
+# -- per-phase profile (`--phases`) --------------------------------------------
+
+SETUP_PHASE = "set-up: world build (scene, lidar caster), once a task"
+PHASES = {
+    "sapien:Scene": {"step": "PhysX scene.step"},
+    "safenav.scene:RoomScene": {"contacts": "contact list (RoomScene.contacts)"},
+    "safenav.world:NavWorld": {
+        "__init__": SETUP_PHASE,
+        "observe": "lidar cast + observation",
+        "step": "NavWorld.step, the rest (actions, reward, outcome)",
+        "reset_slots": "resets: NavWorld.reset_slots (PhysX poses)",
+        "park": "resets: NavWorld.park (tail slots)",
+    },
+    "safenav.shortest_path:ShortestPaths": {"length": "shortest path (shapely visibility, networkx Dijkstra)"},
+    "safenav_recipes.evaluation.rollout": {"episode_spawn": "spawns: draw_spawn",
+                                           "action_uniforms": "spawns: action uniforms"},
+    "safenav_recipes.evaluation.rollout:_Slots": {"actions": "action selection (per-policy rows, inverse-CDF draw)",
+                                                  "fill": "resets: slot refill, the rest"},
+}
+"""{module[:class]: {function: phase}} timed by `--phases`; the policies are timed as POLICY_PHASE."""
+POLICY_PHASE = "policy forward (actor MLP)"
+REST_PHASE = "rollout loop, the rest (masks, returns, episode rows, path cache)"
+
+
+def profile_rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: list[Job], *,
+                    num_envs: int, greedy: bool, paths: PathCache | None = None) -> tuple[dict, Clock, dict]:
+    """`rollout` with every phase timed: (its columns, the clock, its stats); restores what it wraps."""
+    import importlib
+
+    from safenav_recipes.evaluation.rollout import rollout
+
+    clock = Clock()
+    try:
+        for target, functions in PHASES.items():
+            module, _, cls = target.partition(":")
+            obj = importlib.import_module(module)
+            for name, phase in functions.items():
+                clock.wrap(getattr(obj, cls) if cls else obj, name, phase)
+        timed = {pid: clock.timed(fn, POLICY_PHASE) for pid, fn in policies.items()}
+        stats: dict = {}
+        with clock.phase(REST_PHASE):
+            cols = rollout(room, preset, timed, jobs, num_envs=num_envs, greedy=greedy, paths=paths, stats=stats)
+    finally:
+        clock.restore()
+    return cols, clock, stats
+
+
+def phases(args: argparse.Namespace) -> dict:
+    """Where the milliseconds of an evaluation go: one room, the first seed, `--episodes` episodes."""
+    import torch
+
+    from safenav.preset import get_preset
+    from safenav.room import get_room
+    from safenav_recipes.evaluation.policies import check_policy, load_policy
+    from safenav_recipes.evaluation.rollout import PathCache, rollout
+
+    seed = int(args.seeds.split(",")[0])
+    room = get_room(args.room)
+    torch.set_num_threads(1)  # as in an evaluation's worker (see workers._run_task)
+    with tempfile.TemporaryDirectory() as tmp:
+        ckpt, name = _checkpoint(args, tmp)
+        source = check_policy(ckpt)
+        policy = load_policy(source)
+    preset = get_preset(source.preset)
+    paths = PathCache(room)  # built once a room and process, like the path graph
+    # Warm-up on other episodes: numba and torch first calls, allocator; not per step.
+    rollout(room, preset, {0: policy}, [(0, seed + 10_000, e) for e in range(min(args.num_envs, args.episodes))],
+            num_envs=args.num_envs, greedy=args.greedy, paths=paths)
+    jobs = [(0, seed, e) for e in range(args.episodes)]
+    w0, c0 = time.perf_counter(), time.thread_time()
+    cols, clock, stats = profile_rollout(room, preset, {0: policy}, jobs, num_envs=args.num_envs, greedy=args.greedy,
+                                         paths=paths)
+    wall, cpu = 1000 * (time.perf_counter() - w0), 1000 * (time.thread_time() - c0)
+    env_steps = int(cols["steps"].sum())
+    setup = {"wall_ms": round(clock.wall.pop(SETUP_PHASE), 1), "cpu_ms": round(clock.cpu.pop(SETUP_PHASE), 1)}
+    return {
+        "checkpoint": name, "room": room.name, "seed": seed, "episodes": len(jobs), "env_steps": env_steps,
+        "world_steps": stats["slot_steps"] // stats["slots"], "slots": stats["slots"],
+        "mean_episode_steps": round(env_steps / len(jobs), 1),
+        "slot_utilization": round(env_steps / stats["slot_steps"], 3),
+        "steady_world_steps": stats["steady_world_steps"],
+        "steady_s": round(stats["steady_s"], 3), "tail_s": round(stats["tail_s"], 3),
+        "per_1000_steps": clock.rows(env_steps / 1000, 2),
+        "per_episode": clock.rows(len(jobs), 3),
+        "setup": setup,
+        # Measured around the whole profiled rollout; the phases (with set-up) add up to it but for the
+        # clock's own calls outside them.
+        "total_wall_ms": round(wall, 1), "total_cpu_ms": round(cpu, 1),
+        "phases_wall_ms": round(sum(clock.wall.values()) + setup["wall_ms"], 1),
+        "phases_cpu_ms": round(sum(clock.cpu.values()) + setup["cpu_ms"], 1),
     }

@@ -18,6 +18,8 @@ import tempfile
 import time
 from dataclasses import replace
 
+from .phases import Clock
+
 GOAL_STEPS_PER_S = {"artifact": 25_000, "authors": 6_000}
 MEMORY_GOAL_MB = 1024
 
@@ -81,58 +83,12 @@ def _cpu_s() -> float:
 
 # -- per-phase profile (`--phases`) --------------------------------------------
 
-class _Clock:
-    """Accumulates wall and CPU (this thread) milliseconds per phase."""
-
-    def __init__(self) -> None:
-        self.wall: dict[str, float] = {}
-        self.cpu: dict[str, float] = {}
-
-    def wrap(self, obj, name: str, phase: str) -> None:
-        fn = getattr(obj, name)
-
-        def timed(*a, **kw):
-            w, c = time.perf_counter(), time.thread_time()
-            try:
-                return fn(*a, **kw)
-            finally:
-                self.add(phase, time.perf_counter() - w, time.thread_time() - c)
-
-        setattr(obj, name, timed)
-
-    def add(self, phase: str, wall: float, cpu: float) -> None:
-        self.wall[phase] = self.wall.get(phase, 0.0) + 1000 * wall
-        self.cpu[phase] = self.cpu.get(phase, 0.0) + 1000 * cpu
-
-    def subtract_children(self) -> None:
-        """A parent's own time = its total minus its children's totals (see _NESTED)."""
-        for d in (self.wall, self.cpu):
-            total = dict(d)
-            for child, parent in _NESTED.items():
-                if child in total:
-                    d[parent] -= total[child]
-
-
-_NESTED = {"collect: PhysX scene.step": "collect: NavWorld.step (rest: actions, reward, outcome)",
-           "collect: lidar + observation": "collect: NavWorld.step (rest: actions, reward, outcome)",
-           "collect: NavWorld.step (rest: actions, reward, outcome)": "collect: env _step (rest: TensorDict output)",
-           "collect: env _step (rest: TensorDict output)": "collect: TorchRL collector and env.step (rest)",
-           "collect: env _reset (respawns)": "collect: TorchRL collector and env.step (rest)",
-           "collect: policy (actor MLP, Categorical sample)": "collect: TorchRL collector and env.step (rest)",
-           "update: MC returns": "update: rest (gathers, bookkeeping, logging)",
-           "update: GAE (critic on obs and next obs)": "update: rest (gathers, bookkeeping, logging)",
-           "update: ClipPPOLoss forward (actor, critic, log-probs, entropy)": "update: rest (gathers, bookkeeping, logging)",
-           "update: backward": "update: rest (gathers, bookkeeping, logging)",
-           "update: Adam step": "update: rest (gathers, bookkeeping, logging)"}
-"""Phase -> the phase it runs inside (whose reported time leaves it out)."""
-
-
 def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     """Where the milliseconds of one 6000-step batch go: collection and update, split by phase.
 
     Runs the training loop's pieces (the same env, collector, loss and update as
     `train`) for `batches` batches after one warm-up batch, timing each phase by
-    wrapping it; nested phases are reported apart from their parent's rest.
+    wrapping it (`.phases.Clock`); nested phases are reported apart from their parent's rest.
     """
     import torch
     from torchrl.collectors import Collector
@@ -154,37 +110,32 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     policy = U.collection_policy(actor_net)
     collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch,
                           total_frames=(batches + 1) * cfg.frames_per_batch, auto_register_policy_transforms=False)
-    clock = _Clock()
+    clock = Clock()
     it = iter(collector)
     U.ppo_update(next(it), adv, loss_module, optim, cfg)  # warm-up: first-call costs are not per batch
-    backward = torch.Tensor.backward
     _wrap_phases(clock, env, policy, adv, loss_module, optim)
     totals = {"collect": 0.0, "update": 0.0}
     try:
         for _ in range(batches):
-            w0, c0 = time.perf_counter(), time.thread_time()
-            data = next(it)
-            w1, c1 = time.perf_counter(), time.thread_time()
-            U.ppo_update(data, adv, loss_module, optim, cfg)
-            w2, c2 = time.perf_counter(), time.thread_time()
-            clock.add("collect: TorchRL collector and env.step (rest)", w1 - w0, c1 - c0)
-            clock.add("update: rest (gathers, bookkeeping, logging)", w2 - w1, c2 - c1)
+            w0 = time.perf_counter()
+            with clock.phase("collect: TorchRL collector and env.step (rest)"):
+                data = next(it)
+            w1 = time.perf_counter()
+            with clock.phase("update: rest (gathers, bookkeeping, logging)"):
+                U.ppo_update(data, adv, loss_module, optim, cfg)
             totals["collect"] += 1000 * (w1 - w0) / batches
-            totals["update"] += 1000 * (w2 - w1) / batches
+            totals["update"] += 1000 * (time.perf_counter() - w1) / batches
     finally:
-        torch.Tensor.backward = backward
+        clock.restore()
         collector.shutdown()
-    clock.subtract_children()
-    rows = {ph: {"wall_ms": round(clock.wall[ph] / batches, 1), "cpu_ms": round(clock.cpu[ph] / batches, 1)}
-            for ph in sorted(clock.wall)}
     return {"learner": args.learner, "preset": args.preset, "num_envs": cfg.num_envs,
-            "frames_per_batch": cfg.frames_per_batch, "batches": batches, "per_batch": rows,
+            "frames_per_batch": cfg.frames_per_batch, "batches": batches, "per_batch": clock.rows(batches),
             "collect_wall_ms": round(totals["collect"], 1), "update_wall_ms": round(totals["update"], 1),
             "gradient_steps_per_batch": cfg.epochs * (cfg.frames_per_batch // cfg.minibatch)}
 
 
-def _wrap_phases(clock: _Clock, env, policy, adv, loss_module, optim) -> None:
-    """Time every phase of collection and update; the caller restores torch.Tensor.backward."""
+def _wrap_phases(clock: Clock, env, policy, adv, loss_module, optim) -> None:
+    """Time every phase of collection and update (until `clock.restore()`)."""
     import torch
 
     from safenav_recipes import utils_ppo as U

@@ -9,6 +9,7 @@ uniforms (see `.seeding`), so which slot or batch an episode runs in does not ch
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -122,17 +123,22 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
     """Run `jobs` in one batched world of `room`; one row (column arrays) per job, in finishing order.
 
     `spawn_fn(seed, episode)` replaces `episode_spawn` (to pin the spawns); `progress` is called with the number of episodes that just finished. `stats`, if
-    given, gains "slot_steps": slots x world steps, parked slots included.
+    given, gains "slot_steps": slots x world steps, parked slots included, and how the time went
+    (wall `*_s`, process CPU `*_cpu_s`): "setup" (world build, first spawns and scans), "steady"
+    (the "steady_world_steps" world steps with every one of the "slots" slots running) and "tail"
+    (after the queue ran dry and the first slot was parked), with "episodes" and "env_steps".
     """
     jobs = list(jobs)
     if not jobs:
         return {c: np.zeros(0) for c in COLUMNS}
+    clock = [(time.perf_counter(), time.process_time())]  # start, loop start, first parking, end
     slots = _Slots(room, preset, jobs, num_envs, greedy,
                    spawn_fn or (lambda seed, e: episode_spawn(room, seed, e)), paths or PathCache(room))
     world = slots.world
     slots.fill(np.arange(slots.n))
     obs = world.observe()
-    world_steps = 0
+    clock.append((time.perf_counter(), time.process_time()))
+    world_steps, steady_steps = 0, None
     while (active := slots.job >= 0).any():
         world_steps += 1
         result = world.step(slots.actions(policies, obs, active))
@@ -146,6 +152,17 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
         if progress is not None:
             progress(len(done))
         obs = world.observe(slots.fill(done))  # rescan only the slots that were restarted
+        if steady_steps is None and (slots.job < 0).any():
+            steady_steps = world_steps
+            clock.append((time.perf_counter(), time.process_time()))
     if stats is not None:
-        stats["slot_steps"] = stats.get("slot_steps", 0) + world_steps * slots.n
+        clock.append((time.perf_counter(), time.process_time()))
+        add = {"slot_steps": world_steps * slots.n, "episodes": len(jobs), "env_steps": int(sum(slots.rows["steps"])),
+               "steady_world_steps": steady_steps}
+        for name, i in (("setup", 0), ("steady", 1), ("tail", 2)):
+            add[f"{name}_s"] = clock[i + 1][0] - clock[i][0]
+            add[f"{name}_cpu_s"] = clock[i + 1][1] - clock[i][1]
+        for k, v in add.items():
+            stats[k] = stats.get(k, 0) + v
+        stats["slots"] = slots.n
     return slots.columns()

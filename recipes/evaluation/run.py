@@ -30,8 +30,9 @@ class EvalResult:
     """One row per (checkpoint, room), rooms by obstacle area."""
     meta: dict[str, Any] = field(default_factory=dict)
     """What produced them: config, checkpoints with hashes, methods (written to summary.json)."""
-    timing: dict[str, float] = field(default_factory=dict)
-    """Wall seconds, slot steps (idle slots included) and rollout CPU seconds of this run (not written)."""
+    timing: dict[str, Any] = field(default_factory=dict)
+    """Wall seconds, slot steps (idle slots included) and rollout CPU seconds of this run, and each task's
+    rollout stats ("tasks": room, setup, steady and tail times; see `rollout`) (not written)."""
 
 
 _DEFAULT_CONFIG = EvalConfig()  # frozen: one shared default is safe
@@ -53,7 +54,8 @@ def evaluate(checkpoints: Sequence[str | Path], config: EvalConfig = _DEFAULT_CO
     summary = summarize(episodes, sources, rooms, config)
     # Timings vary between identical runs, so they stay out of the written summary.
     timing = {"seconds": seconds, "slot_steps": sum(st["slot_steps"] for _, _, st in parts),
-              "rollout_cpu_s": sum(st["cpu_s"] for _, _, st in parts)}
+              "rollout_cpu_s": sum(st["cpu_s"] for _, _, st in parts),
+              "tasks": [{"room": room, **st} for room, _, st in parts]}
     return EvalResult(episodes, summary, _meta(config, sources, workers), timing)
 
 
