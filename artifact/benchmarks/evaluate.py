@@ -10,8 +10,9 @@ build, first spawns), the steady part (every slot running an episode) and the ta
 empty, slots parked while the last episodes end). The projection to the paper's 162,000 episodes
 scales them to the paper pipeline's tasks: per checkpoint one task of 3 x 1000 episodes a room,
 two checkpoints at a time on the two cores; the steady rate and the episode length are each
-room's own, the set-up and tail cost what they cost here, once a task. Every episode here
-computes its shortest path; the paper run does so as well (one checkpoint per evaluation).
+room's own, the set-up and tail cost what they cost here, once a task. It is pessimistic in one
+way: every episode here computes its shortest path, while in the paper run the evaluations that
+share a worker process share their episodes' paths (the same spawns for every checkpoint).
 `projected_paper_minutes_from_rate` is the plain extrapolation of the whole run's episode rate.
 
 --phases instead profiles one room and seed in this process: where the milliseconds of 1000
