@@ -97,6 +97,8 @@ BAD_INPUT = [
     # bench
     ("bench-evaluate-negative-seed", ["bench", "evaluate", "--seeds", "-1", "--episodes", "1"], 2,
      "evaluation seeds must be integers >= 0", []),
+    ("bench-evaluate-phases-no-episodes", ["bench", "evaluate", "--phases", "--episodes", "0"], 2,
+     "episodes must be at least 1", []),
     ("bench-train-partial-batch", ["bench", "train", "--steps", "5"], 2, "not a multiple of frames_per_batch", []),
     # compare
     ("compare-missing-reference", ["compare", "{d}/nowhere", "{d}/nowhere2"], 2, "no such folder", []),

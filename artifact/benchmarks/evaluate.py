@@ -241,10 +241,15 @@ def phases(args: argparse.Namespace) -> dict:
 
     from safenav.preset import get_preset
     from safenav.room import get_room
+    from safenav_recipes.evaluation import EvalConfig
+    from safenav_recipes.evaluation.config import check_request
     from safenav_recipes.evaluation.policies import check_policy, load_policy
     from safenav_recipes.evaluation.rollout import PathCache, rollout
 
     seed = int(args.seeds.split(",")[0])
+    config = EvalConfig(rooms=(args.room,), seeds=(seed,), episodes=args.episodes, greedy=args.greedy,
+                        num_envs=args.num_envs)
+    check_request(["phases"], config)  # the settings; the checkpoint is checked when opened
     room = get_room(args.room)
     torch.set_num_threads(1)  # as in an evaluation's worker (see workers._run_task)
     with tempfile.TemporaryDirectory() as tmp:
