@@ -21,7 +21,7 @@ from safenav_recipes.atomic import write_text  # noqa: E402
 from safenav_recipes.run_dir import RunDir  # noqa: E402
 
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2  # noqa: E402
-from .claims import finalise, ft_claim, steps_claim, tol_claim  # noqa: E402
+from .claims import finalise, ft_claim, steps_claim, success_claim, tol_claim  # noqa: E402
 from .data import FolderResults, read_eval_summary, read_metrics, run_name  # noqa: E402
 from .figures import save_figure  # noqa: E402
 from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
@@ -83,7 +83,7 @@ def _load(root: Path, cond: Condition) -> dict[str, dict[str, Any]] | None:
 def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     """A folder whose pipeline has not finished: what its finished steps can say, marked as such.
 
-    C0 from the E2E runs that have finished; C2 and C3 where E2E and ToL (or FT) are evaluated for every
+    C0 and C1 from the E2E runs that have finished; C2 and C3 where E2E and ToL (or FT) are evaluated for every
     seed of the profile. None when the folder holds no pipeline.
     """
     manifest = folder / "manifest.json"
@@ -97,9 +97,11 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
                         curves={r: read_metrics(RunDir(folder / "runs" / r).metrics) for r in runs}, evals={}, verify={},
                         records=[], reference={})
-    c0 = finalise(steps_claim(res), len(seeds))
-    c0["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
-    found = {"C0": c0}
+    found = {}
+    for measure in (steps_claim, success_claim):
+        claim = finalise(measure(res), len(seeds))
+        claim["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
+        found[claim["id"]] = claim
     evaluated = [m for m in ("e2e", "tol", "ft") if all(
         (folder / "eval" / run_name(m, s) / name).exists() for s in profile["train_seeds"]
         for name in ("summary.json", "episodes.parquet"))]
