@@ -46,6 +46,12 @@ def test_the_summary_reads_finished_and_running_conditions(tmp_path):
     c0 = next(line for line in text.splitlines() if line.startswith("| C0:"))
     assert "0.29M" in c0 and "E2E only, 1 of 3 seeds" in c0  # the committed paper run's seed 0 passes 80 % at 0.29M
     assert c0.count("not run") == 3 and (tmp_path / "summary.png").exists()
+    # The plain-words section: each condition under its verdict, the unfinished ones as not yet measured.
+    table1 = next(line for line in text.splitlines() if line.startswith("- Table 1's effect"))
+    verdict = paper["C2"]["verdict"]
+    listed = "reproduced (confirmed) by paper preset" if verdict == "confirmed" else f"{verdict} in paper preset"
+    assert listed in table1 and paper["C2"]["effect"] in table1
+    assert "not yet measured in" in table1 and "released preset (the build's world)" in table1.split("not yet")[1]
 
 
 def test_one_seed_per_method_compares_networks_over_episodes_and_decides_nothing_else():

@@ -146,10 +146,46 @@ def write_summary(root: Path) -> dict[str, Any]:
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
              *["| " + " | ".join(r) + " |" for r in rows], "",
              "Conditions: " + "; ".join(f"*{c.title}*: results/{c.folder}/" for c in CONDITIONS) + ".", "",
+             *reproduces(root, found), "",
              "![summary](summary.png)", ""]
     write_text(root / "SUMMARY.md", "\n".join(lines))
     _figure(root, found)
     return {k: v for k, v in found.items() if v is not None}
+
+
+READS = {"C0": "the paper's learning curve (C0: E2E needs about 6M steps to pass 80 %)",
+         "C2": "Table 1's effect (C2: ToL collides less than E2E in the unseen rooms)"}
+"""The two claims that say whether a condition reproduces the paper at all: its learning speed and its result."""
+
+
+def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
+    """Lines saying, for the learning curve and for Table 1's effect, which conditions reproduce it.
+
+    A condition reproduces a claim when its verdict is confirmed; the others are listed by verdict, with
+    their effect, so a reader sees at once where the paper holds and what is still open.
+    """
+    lines = ["## Which conditions reproduce the paper", ""]
+    for cid, what in READS.items():
+        by_verdict: dict[str, list[str]] = {"confirmed": [], "refuted": [], "inconclusive": [], "pending": []}
+        for c in CONDITIONS:
+            claims = found[c.title]
+            finished = (root / c.folder / "tables" / c.claims_file).exists()
+            if claims is None or cid not in claims:
+                if claims is None or not finished:
+                    by_verdict["pending"].append(c.title)
+                continue  # the claim does not apply to this condition (e.g. no training curve)
+            x = claims[cid]
+            by_verdict[x["verdict"]].append(f"{c.title} ({x['effect'].split(' (')[0]})")
+        parts = [f"reproduced (confirmed) by {_join(by_verdict['confirmed']) or 'no condition'}"]
+        parts += [f"{v} in {_join(by_verdict[v])}" for v in ("refuted", "inconclusive") if by_verdict[v]]
+        if by_verdict["pending"]:
+            parts.append(f"not yet measured in {_join(by_verdict['pending'])}")
+        lines.append(f"- {what[0].upper()}{what[1:]}: " + "; ".join(parts) + ".")
+    return lines
+
+
+def _join(items: list[str]) -> str:
+    return "; ".join(items)
 
 
 def _figure(root: Path, found: dict[str, dict | None]) -> None:
