@@ -15,6 +15,13 @@ means, leaving out what records the machine and the moment (paths and times):
 - figures: figures/*: bytes only; a figure that differs is reported, it does not fail;
 - report: REPORT.md, as the tables, its step-time section left out; reported, it does not fail.
 
+Files written before a field or key was added compare by what both hold, and say so ("older
+format"): config fields the config hash leaves out at their defaults (`HASH_NEUTRAL`) may be
+absent from one side; a last or stage checkpoint written before checkpoints held the stage's
+action log keeps its resume state (the episodes in flight, the world) in another layout, so it
+is left out, as is the optimizer's `foreach` option (how the update runs, not what it computes).
+Networks, optimizer moments, RNG states and every result file are always compared.
+
 Not compared: steps/ and manifest.json (times, machine, code version) and wandb's folders.
 Numbers are equal within a tolerance `|candidate - reference| <= atol + rtol * |reference|`;
 integers and text must match exactly.
@@ -120,6 +127,8 @@ class Item:
     note: str = ""
     differences: list[Difference] = field(default_factory=list)
     n_differences: int = 0
+    older_format: bool = False
+    """Equal in what both hold, one side written in an older file format (see the module's docstring)."""
 
 
 @dataclass
@@ -155,11 +164,14 @@ class Comparison:
             ident = sum(i.status == IDENTICAL for i in core)
             equal = [i for i in core if i.status == EQUAL]
             inexact = sum(i.tolerance not in ("", "exact") for i in equal)
+            older = sum(i.older_format for i in equal)
             how = f"{ident} byte-identical"
-            if equal:
-                how += f", {len(equal) - inexact} equal once paths and times are left out"
+            if len(equal) - inexact - older:
+                how += f", {len(equal) - inexact - older} equal once paths and times are left out"
             if inexact:
                 how += f", {inexact} equal within the tolerance"
+            if older:
+                how += f", {older} equal in what both hold (one side in an older file format)"
             return (f"verdict: REPRODUCED: all {len(core)} weight, training, episode, evaluation, verification "
                     f"and table files match the reference ({how}){info_s}")
         bad = [i for i in core if i.fatal]
@@ -282,10 +294,11 @@ def compare_file(kind: str, ref: Path, cand: Path, tol: Tolerance, rel: str | No
     if c.n:
         return Item(kind, rel, DIFFERENT, kind not in INFORMATIONAL, differences=c.diffs, n_differences=c.n,
                     note=f"{c.n} value(s) differ")
+    older = bool(c.note)
     if c.max_dev > 0:
-        return Item(kind, rel, EQUAL, False, tolerance=tol.describe(),
+        return Item(kind, rel, EQUAL, False, tolerance=tol.describe(), older_format=older,
                     note=f"largest difference {c.max_dev:.3g}" + (f"; {c.note}" if c.note else ""))
-    return Item(kind, rel, EQUAL, False, tolerance="exact", note=c.note or _EQUAL_NOTES[kind])
+    return Item(kind, rel, EQUAL, False, tolerance="exact", note=c.note or _EQUAL_NOTES[kind], older_format=older)
 
 
 # -- values -----------------------------------------------------------------------
@@ -441,17 +454,52 @@ def _weights(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None
         b = load_checkpoint(cand)
     except CheckpointError as e:
         raise _Unreadable(str(e)) from None
+    a, b = _common_format(c, a, b)
     _walk(c, a, b, [], skip)
 
 
+def _common_format(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
+    """What both sides hold when one was written in an older format; the note says what was left out."""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return a, b
+    left_out = []
+    if isinstance(a.get("config"), dict) and isinstance(b.get("config"), dict):
+        (a["config"], b["config"]), fields = _without_neutral(a["config"], b["config"])
+        left_out += fields
+    episodes = [d.get("episodes") for d in (a, b)]
+    if all(isinstance(e, dict) for e in episodes) and sum("actions" in e for e in episodes) == 1:
+        # One side predates the action log: its resume state has another layout and makes no result.
+        a, b = ({k: v for k, v in d.items() if k != "episodes"} for d in (a, b))
+        for d in (a, b):
+            if isinstance(d.get("optimizer"), dict):
+                d["optimizer"] = {**d["optimizer"], "param_groups": [
+                    {k: v for k, v in g.items() if k != "foreach"} for g in d["optimizer"].get("param_groups", [])]}
+        left_out.append("the resume state (episodes in flight, world) and the optimizer's foreach option")
+    if left_out:
+        c.note = "older format: left out " + "; ".join(left_out)
+    return a, b
+
+
+def _without_neutral(a: dict, b: dict) -> tuple[tuple[dict, dict], list[str]]:
+    """Drop config fields that one side lacks and the other holds at the value the config hash ignores."""
+    from safenav_recipes.run_dir import HASH_NEUTRAL
+
+    drop = sorted(k for k, v in HASH_NEUTRAL.items() if (k in a) != (k in b) and a.get(k, b.get(k)) == v)
+    if not drop:
+        return (a, b), []
+    return ({k: v for k, v in a.items() if k not in drop}, {k: v for k, v in b.items() if k not in drop}), [
+        ", ".join(drop) + " (absent on one side, at their defaults on the other)"]
+
+
+def _read_json(p: Path) -> Any:
+    try:
+        return json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise _Unreadable(f"{p.name}: not JSON ({e})") from None
+
+
 def _json(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
-    docs = []
-    for p in (ref, cand):
-        try:
-            docs.append(json.loads(p.read_text()))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise _Unreadable(f"{p.name}: not JSON ({e})") from None
-    _walk(c, docs[0], docs[1], [], skip)
+    _walk(c, _read_json(ref), _read_json(cand), [], skip)
 
 
 def _parquet(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
@@ -554,6 +602,12 @@ def _text_cell(c: _Collector, where: str, column: str | None, a: str, b: str) ->
 def _training(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None:
     if ref.suffix == ".csv":
         _csv_numbers(c, ref, cand, skip)
+    elif ref.name == "config.json":
+        a, b = (_read_json(p) for p in (ref, cand))
+        (a, b), fields = _without_neutral(a, b) if isinstance(a, dict) and isinstance(b, dict) else ((a, b), [])
+        if fields:
+            c.note = "older format: left out " + "; ".join(fields)
+        _walk(c, a, b, [], skip)
     else:
         _json(c, ref, cand, skip)
 

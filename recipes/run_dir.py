@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 N_BEST = 5
 """Best checkpoints kept of the last stage."""
 
-_HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
+HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
 """Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
 
 _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
@@ -44,7 +44,7 @@ _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
 
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
     """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum."""
-    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in _HASH_NEUTRAL and _HASH_NEUTRAL[k] == v)}
+    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in HASH_NEUTRAL and HASH_NEUTRAL[k] == v)}
     d["curriculum"] = curriculum.as_dict()
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 

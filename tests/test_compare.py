@@ -150,6 +150,54 @@ def test_a_changed_weight_is_different_at_its_element(quick_copy, tmp_path):
     assert d.candidate == pytest.approx(before + 1e-3, abs=1e-6)
 
 
+def _older_format(payload: dict) -> dict:
+    """A checkpoint as the trainer wrote it before checkpoints held the stage's action log: no `actions`,
+    the episode state in another layout, no learner/returns/optimizer_scope in its config, foreach unset."""
+    old = {**payload, "config": {k: v for k, v in payload["config"].items()
+                                 if k not in ("learner", "returns", "optimizer_scope")}}
+    old["episodes"] = {"arrays": {k: v for k, v in payload["episodes"].items() if torch.is_tensor(v)}}
+    old["optimizer"] = {**payload["optimizer"], "param_groups": [
+        {**g, "foreach": None} for g in payload["optimizer"]["param_groups"]]}
+    return old
+
+
+def test_an_older_checkpoint_format_compares_by_what_both_hold_and_still_catches_a_changed_weight(tmp_path):
+    new = QUICK / "runs" / "tol-s0" / "checkpoints" / "last.pt"
+    payload = load_checkpoint(new)
+    assert "actions" in payload["episodes"]  # what the current format holds and the older one lacks
+    torch.save(_older_format(payload), tmp_path / "old.pt")
+    item = compare_file("weights", tmp_path / "old.pt", new, Tolerance())
+    assert item.status == "equal" and item.older_format and not item.fatal
+    assert "learner, optimizer_scope, returns" in item.note and "resume state" in item.note
+
+    changed = _older_format(load_checkpoint(new))
+    name = next(iter(changed["actor"]))
+    changed["actor"][name].view(-1)[0] += 1e-3
+    torch.save(changed, tmp_path / "changed.pt")
+    item = compare_file("weights", tmp_path / "changed.pt", new, Tolerance())
+    assert item.status == "different" and item.fatal and item.differences[0].where.startswith(f"actor.{name}[")
+
+    # A field that is absent on one side but not at its default on the other is a real difference.
+    other = load_checkpoint(new)
+    other["config"]["learner"] = "authors"
+    torch.save(other, tmp_path / "other.pt")
+    item = compare_file("weights", tmp_path / "old.pt", tmp_path / "other.pt", Tolerance())
+    assert item.status == "different" and any(d.column == "learner" for d in item.differences)
+
+
+def test_an_older_config_lacks_the_default_fields_only(tmp_path):
+    new = QUICK / "runs" / "e2e-s0" / "config.json"
+    doc = json.loads(new.read_text())
+    old = {k: v for k, v in doc.items() if k not in ("learner", "returns", "optimizer_scope")}
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    item = compare_file("training", tmp_path / "config.json", new, Tolerance())
+    assert item.status == "equal" and item.older_format
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "config.json").write_text(json.dumps({**doc, "returns": "monte-carlo"}))
+    item = compare_file("training", tmp_path / "config.json", tmp_path / "b" / "config.json", Tolerance())
+    assert item.status == "different" and [d.column for d in item.differences] == ["returns"]
+
+
 def test_numbers_within_the_tolerance_are_equal_and_named_with_it(quick_copy, tmp_path):
     ref = quick_copy / "verify" / "e2e-s1.json"
     doc = json.loads(ref.read_text())
