@@ -25,6 +25,13 @@ Networks, optimizer moments, RNG states and every result file are always compare
 Not compared: steps/ and manifest.json (times, machine, code version) and wandb's folders.
 Numbers are equal within a tolerance `|candidate - reference| <= atol + rtol * |reference|`;
 integers and text must match exactly.
+
+The verdict: REPRODUCED when every file matches. Same seeds give the same bits only on the
+same CPU type (torch and PhysX choose their float kernels by the CPU's vector features), so
+where the two manifests record different CPU types, or the reference records none, a run
+whose tables all match is REPRODUCED IN ITS TABLES, its differing files listed; `exact`
+asks for every file. Otherwise NOT REPRODUCED. The claims' verdicts (tables/claims.json)
+are counted beside.
 """
 
 from __future__ import annotations
@@ -140,17 +147,58 @@ class Comparison:
     profile: str
     tolerance: Tolerance
     items: list[Item]
+    machines: dict[str, Any] = field(default_factory=dict)
+    """The two manifests' `machine` records, {"reference": ..., "candidate": ...}."""
+    claims: dict[str, list[str | None]] = field(default_factory=dict)
+    """Claim id -> [the reference's verdict, the candidate's], from each folder's tables/claims.json."""
+    exact: bool = False
+    """Require every file to match (also on another CPU type)."""
+
+    @property
+    def identical(self) -> bool:
+        """Every weight, training, episode, evaluation, verification and table file matches."""
+        return not any(i.fatal for i in self.items)
+
+    @property
+    def tables_match(self) -> bool:
+        """Every table matches and no file is missing: the results agree whatever the files' float noise."""
+        return not any(i.fatal and (i.kind == "tables" or i.status == MISSING) for i in self.items)
+
+    @property
+    def same_cpu(self) -> bool | None:
+        """Whether both folders were made on one CPU type (model and vector features); None: not recorded."""
+        cpus = [(self.machines.get(k) or {}).get("cpu") for k in ("reference", "candidate")]
+        return None if None in cpus else cpus[0] == cpus[1]
 
     @property
     def ok(self) -> bool:
-        """True when nothing but figures and the report text differs (within the tolerance)."""
-        return not any(i.fatal for i in self.items)
+        """Reproduced: every file matches; or, on another CPU type (float rounding differs) and unless
+        `exact`, every table matches."""
+        return self.identical or (not self.exact and self.tables_match and self.same_cpu is not True)
 
     def counts(self) -> dict[str, dict[str, int]]:
         out = {k: dict.fromkeys(STATUSES, 0) for k in KINDS}
         for i in self.items:
             out[i.kind][i.status] += 1
         return {k: v for k, v in out.items() if any(v.values())}
+
+    def machines_line(self) -> str:
+        """Where each folder was made, and what that means for bit-identity."""
+        def cpu(key: str) -> str:
+            c = (self.machines.get(key) or {}).get("cpu")
+            return f"{c['model']} ({' '.join(c['isa']) or 'no AVX'})" if c else "a CPU it does not record"
+
+        ref, cand = cpu("reference"), cpu("candidate")
+        if self.same_cpu:
+            return f"machines: both made on {ref}: bit-identical files are expected"
+        return (f"machines: the reference was made on {ref}, the candidate on {cand}; torch and PhysX choose their "
+                "float kernels by CPU, so weights and episodes are bit-identical only on the reference's CPU type")
+
+    def _claims_s(self) -> str:
+        if not self.claims:
+            return ""
+        agree = sum(a == b for a, b in self.claims.values())
+        return f"; claims: {agree} of {len(self.claims)} verdicts as in the reference"
 
     def verdict(self) -> str:
         """One line: reproduced or not, with the counts behind it."""
@@ -160,7 +208,7 @@ class Comparison:
         info_bad = [i for i in info if i.status not in (IDENTICAL, EQUAL)]
         info_s = (f"; figures and report: {len(info_bad)} of {len(info)} differ (reported, not counted)"
                   if info_bad else f"; figures and report: {len(info)} of {len(info)} match" if info else "")
-        if self.ok:
+        if self.identical:
             ident = sum(i.status == IDENTICAL for i in core)
             equal = [i for i in core if i.status == EQUAL]
             inexact = sum(i.tolerance not in ("", "exact") for i in equal)
@@ -178,13 +226,20 @@ class Comparison:
         kinds = ", ".join(f"{k} {sum(i.kind == k for i in bad)}" for k in KINDS if any(i.kind == k for i in bad))
         first = bad[0]
         where = f" {first.differences[0]}" if first.differences else f" ({first.status})"
+        if self.ok:
+            tables = sum(i.kind == "tables" for i in core)
+            return (f"verdict: REPRODUCED IN ITS TABLES: all {tables} table files match the reference{self._claims_s()}"
+                    f"; {len(bad)} of {len(core)} files differ in their numbers ({kinds}; first: {first.file}{where}), "
+                    f"as floats do on another CPU type{info_s}")
         return (f"verdict: NOT REPRODUCED: {len(bad)} of {len(core)} files differ from the reference beyond the "
-                f"tolerance ({kinds}); first: {first.file}{where}{info_s}")
+                f"tolerance ({kinds}); first: {first.file}{where}{self._claims_s()}{info_s}")
 
     def as_dict(self) -> dict[str, Any]:
         return {"reference": self.reference, "candidate": self.candidate, "profile": self.profile,
                 "tolerance": {**asdict(self.tolerance), "rule": self.tolerance.describe()},
-                "reproduced": self.ok, "verdict": self.verdict(), "counts": self.counts(),
+                "reproduced": self.ok, "identical": self.identical, "tables_match": self.tables_match,
+                "same_cpu": self.same_cpu, "exact": self.exact, "machines": self.machines, "claims": self.claims,
+                "verdict": self.verdict(), "counts": self.counts(),
                 "items": [_json_safe(asdict(i)) for i in self.items]}
 
 
@@ -247,10 +302,11 @@ def _inventory(root: Path) -> dict[str, str]:
 
 
 def compare_folders(reference: str | Path, candidate: str | Path, tolerance: Tolerance = Tolerance(),
-                    progress: bool | None = None) -> Comparison:
+                    progress: bool | None = None, exact: bool = False) -> Comparison:
     """Compare every file of two results folders of one profile.
 
-    `progress`: a bar on stderr (None: only when stderr is a terminal).
+    `progress`: a bar on stderr (None: only when stderr is a terminal). `exact`: reproduced only when every
+    file matches, also where the folders were made on different CPU types.
     """
     ref, cand = Path(reference), Path(candidate)
     ref_doc = check_results_folder(ref, "reference")
@@ -276,7 +332,22 @@ def compare_folders(reference: str | Path, candidate: str | Path, tolerance: Tol
             items.append(Item(kind, rel, EXTRA, False, note="not in the reference"))
         else:
             items.append(compare_file(kind, ref / rel, cand / rel, tolerance, rel))
-    return Comparison(str(ref), str(cand), name, tolerance, items)
+    machines = {"reference": ref_doc.get("machine"), "candidate": cand_doc.get("machine")}
+    return Comparison(str(ref), str(cand), name, tolerance, items, machines, _claim_verdicts(ref, cand), exact)
+
+
+def _claim_verdicts(ref: Path, cand: Path) -> dict[str, list[str | None]]:
+    """Claim id -> [reference verdict, candidate verdict], for the claims of the reference's claims.json."""
+    found = []
+    for folder in (ref, cand):
+        try:
+            doc = json.loads((folder / "tables" / "claims.json").read_text())
+            found.append({c["id"]: c.get("verdict") for c in doc["claims"]})
+        except (OSError, ValueError, KeyError, TypeError):
+            found.append(None)
+    if found[0] is None:
+        return {}
+    return {cid: [v, (found[1] or {}).get(cid)] for cid, v in found[0].items()}
 
 
 def compare_file(kind: str, ref: Path, cand: Path, tol: Tolerance, rel: str | None = None) -> Item:
@@ -673,7 +744,7 @@ def format_comparison(cmp: Comparison, listed: int = 10) -> str:
             lines.extend(_item_lines(i))
         if len(of_kind) > listed:
             lines.append(f"  ... and {len(of_kind) - listed} more {kind} file(s) not byte-identical (--all lists them)")
-    lines += ["", cmp.verdict()]
+    lines += ["", cmp.machines_line(), cmp.verdict()]
     return "\n".join(lines)
 
 

@@ -83,9 +83,25 @@ def code_version() -> str:
         return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
 
 
+ISA_FLAGS = ("avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "avx2", "fma")
+"""CPU features that decide which float kernels torch and PhysX run: where they differ, results differ in rounding."""
+
+
+def cpu_type() -> dict[str, Any]:
+    """The CPU's model name and its vector features, as /proc/cpuinfo gives them (empty where it is absent)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {"model": platform.processor(), "isa": []}
+    fields = dict(line.split(":", 1) for line in info.split("\n\n")[0].splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    return {"model": fields.get("model name", platform.processor()), "isa": [f for f in ISA_FLAGS if f in flags]}
+
+
 def machine() -> dict[str, Any]:
     return {"node": platform.node(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "platform": platform.platform()}
+            "platform": platform.platform(), "cpu": cpu_type()}
 
 
 class Pipeline:

@@ -92,7 +92,7 @@ def test_a_changed_episode_row_is_different_and_named(quick_copy, tmp_path, caps
     pq.write_table(table.set_column(table.schema.get_field_index("steps"), "steps", pa.array(steps)), episodes)
     room, seed, ep = (table[c][row].as_py() for c in ("room", "seed", "episode"))
 
-    r = _artifact("compare", quick_copy, cand)
+    r = _artifact("compare", quick_copy, cand, "--exact")
     assert r.returncode == 1, r.stdout + r.stderr
     want = (f"row {row} (room={room}, seed={seed}, episode={ep}) steps: {steps[row] - 1} (reference) "
             f"vs {steps[row]} (candidate)")
@@ -101,7 +101,7 @@ def test_a_changed_episode_row_is_different_and_named(quick_copy, tmp_path, caps
     verdict = r.stdout.strip().splitlines()[-1]
     assert verdict.startswith("verdict: NOT REPRODUCED: 1 of ") and "eval/ft-s1/episodes.parquet" in verdict
 
-    assert main(["compare", str(quick_copy), str(cand), "--json"]) == 1
+    assert main(["compare", str(quick_copy), str(cand), "--json", "--exact"]) == 1
     doc = json.loads(capsys.readouterr().out)
     assert doc["reproduced"] is False and doc["counts"]["episodes"]["different"] == 1
     item = next(i for i in doc["items"] if i["status"] == "different")
@@ -109,6 +109,53 @@ def test_a_changed_episode_row_is_different_and_named(quick_copy, tmp_path, caps
     assert item["differences"] == [{"where": f"row {row} (room={room}, seed={seed}, episode={ep})",
                                      "column": "steps", "reference": int(steps[row] - 1),
                                      "candidate": int(steps[row])}]
+
+
+def _set_cpu(folder: Path, cpu: dict | None) -> None:
+    manifest = folder / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    doc["machine"] = {k: v for k, v in doc["machine"].items() if k != "cpu"} | ({"cpu": cpu} if cpu else {})
+    manifest.write_text(json.dumps(doc))
+
+
+def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_not(quick_copy, tmp_path):
+    # The episode rows differ as floats do between CPU types; the tables are the reference's.
+    cand = _copy(quick_copy, tmp_path / "cand")
+    episodes = cand / "eval" / "e2e-s0" / "episodes.parquet"
+    table = pq.read_table(episodes)
+    length = table["path_length"].to_numpy().copy()
+    length[0] *= 1 + 1e-7
+    pq.write_table(table.set_column(table.schema.get_field_index("path_length"), "path_length",
+                                    pa.array(length)), episodes)
+    here, there = {"model": "CPU A", "isa": ["avx2", "fma"]}, {"model": "CPU B", "isa": ["avx512f", "avx2", "fma"]}
+    ref = _copy(quick_copy, tmp_path / "ref")
+    _set_cpu(ref, there)
+    _set_cpu(cand, here)
+    r = _artifact("compare", ref, cand)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 6 table files match the reference")
+    assert "claims: 6 of 6 verdicts as in the reference" in lines[-1] and "eval/e2e-s0/episodes.parquet" in lines[-1]
+    assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), the candidate on CPU A "
+                         "(avx2 fma); torch and PhysX choose their float kernels by CPU, so weights and episodes are "
+                         "bit-identical only on the reference's CPU type")
+    assert _artifact("compare", ref, cand, "--exact").returncode == 1
+    # The same difference on one CPU type is a real one.
+    _set_cpu(ref, here)
+    same = _artifact("compare", ref, cand)
+    assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
+    assert "machines: both made on CPU A (avx2 fma)" in same.stdout
+    # A reference that records no CPU counts as another CPU type; a changed table fails on any CPU.
+    _set_cpu(ref, None)
+    assert _artifact("compare", ref, cand).returncode == 0
+    csv_table = cand / "tables" / "table1_collision_gain.csv"
+    rows = csv_table.read_text().splitlines()
+    rows[1] = rows[1] + "0"  # one more digit in the last cell of the first row
+    csv_table.write_text("\n".join(rows) + "\n")
+    changed = _artifact("compare", ref, cand, "--json")
+    doc = json.loads(changed.stdout)
+    assert changed.returncode == 1 and not doc["tables_match"] and doc["same_cpu"] is None
+    assert doc["verdict"].startswith("verdict: NOT REPRODUCED: 2 of ")
 
 
 def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_fatal(quick_copy, tmp_path):

@@ -7,9 +7,17 @@ tolerance), or different, with the file, row or key, column and both values.
 Figures are compared by bytes and reported, they do not fail the comparison.
 Not compared: steps/ and manifest.json (times, machine, code version).
 
-Exit codes: 0 everything matches, 1 a weight, episode, number or table differs
-beyond the tolerance (or is missing), 2 bad input (a folder that is missing or
-is not a results folder of `artifact reproduce-all`, or folders of two profiles).
+Same seeds give the same bits on the same CPU type. Where the folders were made
+on different CPU types (each manifest records its CPU's model and vector
+features), or the reference records none, floats round differently: the run is
+REPRODUCED IN ITS TABLES when every table matches, its differing weights and
+episodes listed. --exact asks for every file on any CPU.
+
+Exit codes: 0 reproduced (every file matches, or on another CPU type every
+table), 1 a table differs beyond the tolerance or a file is missing (on the
+reference's CPU type, or with --exact: any weight, episode or number), 2 bad
+input (a folder that is missing or is not a results folder of `artifact
+reproduce-all`, or folders of two profiles).
 """
 
 from __future__ import annotations
@@ -28,6 +36,9 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance for numbers (default: 1e-9)")
     p.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance for numbers (default: 1e-12)")
     p.add_argument("--all", action="store_true", help="list every file that is not byte-identical")
+    p.add_argument("--exact", action="store_true",
+                   help="reproduced only when every file matches, also on another CPU type (default: there, "
+                        "matching tables suffice)")
     p.add_argument("--json", action="store_true", help="print the whole comparison as JSON")
     p.set_defaults(func=run)
 
@@ -39,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         value = getattr(args, name)
         if not value >= 0:  # also refuses NaN
             raise BadInput(f"--{name} must be a number >= 0, got {value}")
-    cmp = compare_folders(args.reference, args.candidate, Tolerance(rtol=args.rtol, atol=args.atol))
+    cmp = compare_folders(args.reference, args.candidate, Tolerance(rtol=args.rtol, atol=args.atol), exact=args.exact)
     if args.json:
         print(json.dumps(cmp.as_dict(), sort_keys=True))
     else:

@@ -10,8 +10,9 @@ only what depends on it.
 At the end the outputs are compared with the reference (default results/<profile>,
 when present) as `artifact compare` does: weights, episodes, verification results
 and tables, each byte-identical, equal within the tolerance, or different. The
-exit code is 1 when something differs beyond the tolerance. To refresh the
-committed results, pass --out results/<profile>.
+exit code is 1 when something differs beyond the tolerance; on another CPU type
+than the reference's, where floats round differently, when a table does (--exact:
+anything). To refresh the committed results, pass --out results/<profile>.
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--reference", default=None,
                    help="results folder to compare the outputs with (default: results/<profile>, when present)")
     p.add_argument("--no-compare", action="store_true", help="do not compare the outputs with a reference")
+    p.add_argument("--exact", action="store_true",
+                   help="reproduced only when every file matches the reference, also on another CPU type "
+                        "(default: there, matching tables suffice; see `artifact compare --help`)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local processes, or Ray tasks for training/evaluation/verification (RAY_ADDRESS)")
     p.add_argument("--dry-run", action="store_true", help="list the steps that would run, run nothing")
@@ -105,7 +109,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         from safenav_artifact.compare import compare_folders
 
         print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
-        comparison = compare_folders(reference, out)
+        comparison = compare_folders(reference, out, exact=args.exact)
     _print_outcome(args, profile.name, out, manifest, comparison)
     return 0 if comparison is None or comparison.ok else EXIT_FAILED
 
