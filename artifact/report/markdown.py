@@ -151,7 +151,11 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference,
     if open_claims:
         lines += ["What would settle the claims that are not confirmed:", ""]
         for c in open_claims:
-            if c["verdict"] == claim_rules.REFUTED:
+            if c["verdict"] == claim_rules.REFUTED and claim_rules.ONE_SEED_NETWORKS in c.get("note", ""):
+                lines.append(f"- {c['id']} is refuted for these networks, one trained per method: two or more "
+                             "training seeds per method would say whether the methods differ (results/SUMMARY.md "
+                             "sets this condition beside the others).")
+            elif c["verdict"] == claim_rules.REFUTED:
                 lines.append(f"- {c['id']} is refuted in this condition. Whether it holds in the authors' own world "
                              "and learner is what the fidelity study tests (results/SUMMARY.md; the differences "
                              "are listed in docs/fidelity.md).")

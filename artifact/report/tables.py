@@ -17,7 +17,7 @@ from .data import FolderResults
 PROPERTIES = ("Theta0", "Theta1", "Theta2", "Theta3", "Theta4")
 
 TABLE1_CAPTION = ("Table 1: collision-rate gain over E2E in percentage points (pp): E2E's collision rate minus "
-                  "the method's, averaged over the 3 training seeds; positive = fewer collisions than E2E. "
+                  "the method's, averaged over the N training seeds; positive = fewer collisions than E2E. "
                   "The paper's value in brackets. \"Tot avg gain\" averages all six rooms, finalEnv included, "
                   "as the paper's table does; the claims use the five unseen rooms only.")
 TABLE2_CAPTION = ("Table 2: violation rate (%), mean ± standard deviation over the best models x training seeds "
@@ -62,8 +62,10 @@ def table1(res: FolderResults) -> dict[str, dict[str, float]]:
         rows.append([f"{METHOD_NAMES[m]}, the authors' network"] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})"
                                                                     for r in res.rooms]
                     + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
+    n = len(res.profile["train_seeds"])
+    seeds = f"averaged over the {n} training seeds" if n > 1 else "for the one training seed of each method"
     write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
-                TABLE1_CAPTION)
+                TABLE1_CAPTION.replace("averaged over the N training seeds", seeds))
     return gains
 
 
