@@ -365,11 +365,11 @@ def compare_file(kind: str, ref: Path, cand: Path, tol: Tolerance, rel: str | No
     if c.n:
         return Item(kind, rel, DIFFERENT, kind not in INFORMATIONAL, differences=c.diffs, n_differences=c.n,
                     note=f"{c.n} value(s) differ")
-    older = bool(c.note)
+    older = "older format: left out " + "; ".join(c.left_out) if c.left_out else ""
     if c.max_dev > 0:
-        return Item(kind, rel, EQUAL, False, tolerance=tol.describe(), older_format=older,
-                    note=f"largest difference {c.max_dev:.3g}" + (f"; {c.note}" if c.note else ""))
-    return Item(kind, rel, EQUAL, False, tolerance="exact", note=c.note or _EQUAL_NOTES[kind], older_format=older)
+        return Item(kind, rel, EQUAL, False, tolerance=tol.describe(), older_format=bool(older),
+                    note=f"largest difference {c.max_dev:.3g}" + (f"; {older}" if older else ""))
+    return Item(kind, rel, EQUAL, False, tolerance="exact", note=older or _EQUAL_NOTES[kind], older_format=bool(older))
 
 
 # -- values -----------------------------------------------------------------------
@@ -387,7 +387,8 @@ class _Collector:
         self.diffs: list[Difference] = []
         self.n = 0
         self.max_dev = 0.0
-        self.note = ""
+        self.left_out: list[str] = []
+        """What an older file format lacks and the comparison therefore left out."""
 
     def add(self, where: str, column: str | None, ref: Any, cand: Any, count: int = 1) -> None:
         self.n += count
@@ -530,13 +531,11 @@ def _weights(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None
 
 
 def _common_format(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
-    """What both sides hold when one was written in an older format; the note says what was left out."""
+    """What both sides hold when one was written in an older format; `c.left_out` says what was left out."""
     if not (isinstance(a, dict) and isinstance(b, dict)):
         return a, b
-    left_out = []
-    if isinstance(a.get("config"), dict) and isinstance(b.get("config"), dict):
-        (a["config"], b["config"]), fields = _without_neutral(a["config"], b["config"])
-        left_out += fields
+    if "config" in a and "config" in b:
+        a["config"], b["config"] = _without_neutral(c, a["config"], b["config"])
     episodes = [d.get("episodes") for d in (a, b)]
     if all(isinstance(e, dict) for e in episodes) and sum("actions" in e for e in episodes) == 1:
         # One side predates the action log: its resume state has another layout and makes no result.
@@ -545,21 +544,21 @@ def _common_format(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
             if isinstance(d.get("optimizer"), dict):
                 d["optimizer"] = {**d["optimizer"], "param_groups": [
                     {k: v for k, v in g.items() if k != "foreach"} for g in d["optimizer"].get("param_groups", [])]}
-        left_out.append("the resume state (episodes in flight, world) and the optimizer's foreach option")
-    if left_out:
-        c.note = "older format: left out " + "; ".join(left_out)
+        c.left_out.append("the resume state (episodes in flight, world) and the optimizer's foreach option")
     return a, b
 
 
-def _without_neutral(a: dict, b: dict) -> tuple[tuple[dict, dict], list[str]]:
-    """Drop config fields that one side lacks and the other holds at the value the config hash ignores."""
+def _without_neutral(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
+    """Two configs without the fields one side lacks and the other holds at the value the config hash ignores."""
     from safenav_recipes.run_dir import HASH_NEUTRAL
 
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return a, b
     drop = sorted(k for k, v in HASH_NEUTRAL.items() if (k in a) != (k in b) and a.get(k, b.get(k)) == v)
     if not drop:
-        return (a, b), []
-    return ({k: v for k, v in a.items() if k not in drop}, {k: v for k, v in b.items() if k not in drop}), [
-        ", ".join(drop) + " (absent on one side, at their defaults on the other)"]
+        return a, b
+    c.left_out.append(", ".join(drop) + " (absent on one side, at their defaults on the other)")
+    return {k: v for k, v in a.items() if k not in drop}, {k: v for k, v in b.items() if k not in drop}
 
 
 def _read_json(p: Path) -> Any:
@@ -674,11 +673,7 @@ def _training(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> Non
     if ref.suffix == ".csv":
         _csv_numbers(c, ref, cand, skip)
     elif ref.name == "config.json":
-        a, b = (_read_json(p) for p in (ref, cand))
-        (a, b), fields = _without_neutral(a, b) if isinstance(a, dict) and isinstance(b, dict) else ((a, b), [])
-        if fields:
-            c.note = "older format: left out " + "; ".join(fields)
-        _walk(c, a, b, [], skip)
+        _walk(c, *_without_neutral(c, _read_json(ref), _read_json(cand)), [], skip)
     else:
         _json(c, ref, cand, skip)
 

@@ -176,16 +176,12 @@ def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
                 continue  # the claim does not apply to this condition (e.g. no training curve)
             x = claims[cid]
             by_verdict[x["verdict"]].append(f"{c.title} ({x['effect'].split(' (')[0]})")
-        parts = [f"reproduced (confirmed) by {_join(by_verdict['confirmed']) or 'no condition'}"]
-        parts += [f"{v} in {_join(by_verdict[v])}" for v in ("refuted", "inconclusive") if by_verdict[v]]
+        parts = [f"reproduced (confirmed) by {'; '.join(by_verdict['confirmed']) or 'no condition'}"]
+        parts += [f"{v} in {'; '.join(by_verdict[v])}" for v in ("refuted", "inconclusive") if by_verdict[v]]
         if by_verdict["pending"]:
-            parts.append(f"not yet measured in {_join(by_verdict['pending'])}")
+            parts.append(f"not yet measured in {'; '.join(by_verdict['pending'])}")
         lines.append(f"- {what[0].upper()}{what[1:]}: " + "; ".join(parts) + ".")
     return lines
-
-
-def _join(items: list[str]) -> str:
-    return "; ".join(items)
 
 
 def _figure(root: Path, found: dict[str, dict | None]) -> None:
