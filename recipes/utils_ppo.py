@@ -12,6 +12,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, set_skip_existing
 from torch import nn
+from torch.nn import functional as F
 from torchrl.data import Categorical, Composite
 from torchrl.envs import ExplorationType
 from torchrl.modules import ProbabilisticActor, ValueOperator
@@ -173,26 +174,44 @@ def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
 
 
 class _SampleActions(nn.Module):
-    """Logits, a sampled action and its log-probability: what `ProbabilisticActor` computes when sampling."""
+    """Logits, a sampled action and its log-probability: what `ProbabilisticActor` computes when sampling.
 
-    def __init__(self, actor_net: nn.Module) -> None:
+    The same tensor operations in the same order, called directly: each of `mlp`'s
+    layers as `F.linear` and `torch.tanh` (what `nn.Linear` and `nn.Tanh` call), then
+    `torch.distributions.Categorical`'s own steps: normalised logits, their softmax, one
+    `torch.multinomial` draw, the normalised logit of the action. At a few rooms a step,
+    module and distribution dispatch cost more than the arithmetic.
+    """
+
+    def __init__(self, actor_net: nn.Sequential) -> None:
         super().__init__()
         self.actor_net = actor_net
+        layers = list(actor_net)
+        shape_ok = len(layers) % 2 == 1 and all(
+            isinstance(m, nn.Linear if k % 2 == 0 else nn.Tanh) for k, m in enumerate(layers))
+        if not shape_ok:
+            raise TypeError(f"the collection policy runs `mlp` networks (Linear, Tanh, ..., Linear), got {actor_net}")
+        self._linears: list[nn.Linear] = layers[::2]  # the modules themselves: their weights as training moves them
 
     def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        logits = self.actor_net(observation)
-        dist = torch.distributions.Categorical(logits=logits, validate_args=False)
-        action = dist.sample()
-        return logits, action, dist.log_prob(action)
+        x = observation
+        for lin in self._linears[:-1]:
+            x = torch.tanh(F.linear(x, lin.weight, lin.bias))
+        logits = F.linear(x, self._linears[-1].weight, self._linears[-1].bias)
+        normalised = logits - logits.logsumexp(dim=-1, keepdim=True)
+        probs = torch.softmax(normalised, dim=-1)
+        action = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T.reshape(logits.shape[:-1])
+        return logits, action, normalised.gather(-1, action.unsqueeze(-1)).squeeze(-1)
 
 
-def collection_policy(actor_net: nn.Module) -> TensorDictModule:
+def collection_policy(actor_net: nn.Sequential) -> TensorDictModule:
     """The collector's policy: the actor's sampled actions with one plain module call per step.
 
     The same arithmetic and the same `torch.multinomial` draw as the
-    `ProbabilisticActor` (so the same actions, bit for bit, tested), without its
-    per-call tensordict and distribution bookkeeping, which at 4 rooms a step is
-    most of a step's policy cost. The loss keeps the `ProbabilisticActor`.
+    `ProbabilisticActor` (so the same logits, actions and log-probabilities, bit
+    for bit, tested), without its per-call tensordict and distribution
+    bookkeeping, which at 4 rooms a step is most of a step's policy cost. The
+    loss keeps the `ProbabilisticActor`.
     """
     return TensorDictModule(_SampleActions(actor_net), in_keys=["observation"],
                             out_keys=["logits", "action", "action_log_prob"])

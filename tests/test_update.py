@@ -279,17 +279,28 @@ def test_authors_learner_resumes_bit_exactly_across_a_stage_change(tmp_path):
     assert {int(s["step"]) for s in a["optimizer"]["state"].values()} == {12}
 
 
-def test_collection_policy_samples_what_the_probabilistic_actor_samples(artifact_batches):
+@pytest.mark.parametrize("preset", ["paper", "released"])
+def test_collection_policy_samples_what_the_probabilistic_actor_samples(artifact_batches, preset):
     from safenav_recipes.utils_ppo import collection_policy
 
-    cfg = TrainConfig()
+    cfg = replace(TrainConfig(), preset=preset)
     actor_net, _, actor, _, _ = _learner(cfg)
     obs = artifact_batches[0]["observation"][:, :20].reshape(-1, artifact_batches[0]["observation"].shape[-1])
-    outs = []
-    for policy in (actor, collection_policy(actor_net)):
-        torch.manual_seed(5)
-        with torch.no_grad():
-            td = policy(TensorDict({"observation": obs}, [obs.shape[0]]))
-        outs.append({k: td[k] for k in ("logits", "action", "action_log_prob")})
-    assert all(torch.equal(outs[0][k], outs[1][k]) for k in outs[0])
-    assert outs[0]["action"].unique().numel() > 1  # a real draw, not a constant
+    for rows in (obs, obs[:4]):  # the artifact learner's 60 rooms and the authors' 4 (here 1200 and 4 rows)
+        outs = []
+        for policy in (actor, collection_policy(actor_net)):
+            torch.manual_seed(5)
+            with torch.no_grad():
+                td = policy(TensorDict({"observation": rows}, [rows.shape[0]]))
+            outs.append({k: td[k] for k in ("logits", "action", "action_log_prob")})
+        assert all(torch.equal(outs[0][k], outs[1][k]) for k in outs[0])
+        assert outs[1]["action"].shape == rows.shape[:1]
+        if len(rows) > 4:
+            assert outs[0]["action"].unique().numel() > 1  # a real draw, not a constant
+
+
+def test_collection_policy_refuses_a_network_it_does_not_know():
+    from safenav_recipes.utils_ppo import collection_policy
+
+    with pytest.raises(TypeError, match="Linear, Tanh"):
+        collection_policy(nn.Sequential(nn.Linear(53, 64), nn.ReLU(), nn.Linear(64, 6)))
