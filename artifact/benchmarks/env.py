@@ -3,13 +3,15 @@
 CPU time (process_time), so the figure is per core whatever else the machine
 runs. The batched env steps N rooms in one SAPIEN scene and casts all beams of
 all rooms in one compiled loop; the reference env is one room whose lidar calls
-PhysX once per beam.
+PhysX once per beam. Goal: 60,000 batched steps per second per core.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+GOAL_STEPS_PER_S_PER_CORE = 60_000
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -51,6 +53,6 @@ def run(args: argparse.Namespace) -> dict:
         "steps_per_s_per_core": round(fast),
         "physx_loop_steps_per_s_per_core": round(slow),
         "ratio": round(fast / slow, 2),
-        "goal_steps_per_s_per_core": 20000,
-        "goal_met": fast >= 20000,
+        "goal_steps_per_s_per_core": GOAL_STEPS_PER_S_PER_CORE,
+        "goal_met": fast >= GOAL_STEPS_PER_S_PER_CORE,
     }

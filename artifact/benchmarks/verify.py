@@ -2,7 +2,7 @@
 
 Uses a seeded random 53-64-64-64-6 tanh network (torch default init) and the paper's
 Theta0..Theta4 compiled for the paper preset. Goals: all five estimates in
-under 5 s on one core; at least 50,000 sub-boxes bounded per second with linear
+under 1.5 s on one core; at least 150,000 sub-boxes bounded per second with linear
 relaxation.
 
 Realizable states: the committed paper run's E2E seed-0 best model (else the random
@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import argparse
 import time
+
+ESTIMATE_GOAL_S = 1.5  # all five estimates, one core
+BOXES_GOAL_PER_S = 150_000  # sub-boxes bounded a second with CROWN-IBP
+REALIZABLE_GOAL_S = 60.0  # the realizable-state part, one core
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,7 +54,8 @@ def run(args: argparse.Namespace) -> dict:
         "estimate_seconds": round(estimate_seconds, 3),
         "estimate_samples_per_property": estimates[0].samples,
         "estimate_seconds_per_property": {p.name: round(e.seconds, 3) for p, e in zip(problems, estimates, strict=True)},
-        "estimate_goal_met": estimate_seconds < 5.0,
+        "estimate_goal_s": ESTIMATE_GOAL_S,
+        "estimate_goal_met": estimate_seconds < ESTIMATE_GOAL_S,
     }
     rates = {}
     for method in V.METHODS:
@@ -59,7 +64,8 @@ def run(args: argparse.Namespace) -> dict:
     # "Linear relaxation" throughput: CROWN-IBP (interval intermediate bounds, CROWN on the property rows).
     result["boxes_per_s"] = rates["crown-ibp"]
     result["boxes_per_s_by_method"] = rates
-    result["boxes_goal_met"] = rates["crown-ibp"] >= 50_000
+    result["boxes_goal_per_s"] = BOXES_GOAL_PER_S
+    result["boxes_goal_met"] = rates["crown-ibp"] >= BOXES_GOAL_PER_S
     if args.realizable_states > 0:
         result["realizable"] = _realizable(args, net)
     return result
@@ -109,5 +115,6 @@ def _realizable(args: argparse.Namespace, random_net) -> dict:
         "seconds": round(wall, 3),
         "cpu_seconds": round(cpu, 3),
         "sample_cpu_seconds": round(c1 - cpu0, 3),
-        "goal_met": wall < 60.0,
+        "goal_s": REALIZABLE_GOAL_S,
+        "goal_met": wall < REALIZABLE_GOAL_S,
     }
