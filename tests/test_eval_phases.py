@@ -96,5 +96,20 @@ def test_projection_scales_steady_part_and_counts_setup_and_tail_once_a_task():
     assert rooms["r"]["steady_steps"] == 1600 and rooms["r"]["tail_steps"] == 200 and rooms["r"]["tail_s"] == 0.5
     # Paper task: 3000 episodes x 10 steps = 30,000 env steps, 29,800 of them steady at 800 steps/s.
     per_task = 0.1 + 29_800 / 800 + 0.5
-    assert bench._paper_seconds(rooms, cpu=False) == pytest.approx(bench.PAPER_CHECKPOINTS * per_task)
-    assert bench._paper_seconds(rooms, cpu=True) == pytest.approx(bench.PAPER_CHECKPOINTS * (0.6 + 29_800 / 1600))
+    assert bench._checkpoint_seconds(rooms, cpu=False) == pytest.approx(per_task)
+    assert bench._checkpoint_seconds(rooms, cpu=True) == pytest.approx(0.6 + 29_800 / 1600)
+    # Nine checkpoints, two at a time: five rounds (the ninth evaluation runs alone), not 4.5.
+    assert bench.PAPER_ROUNDS == 5
+    assert bench._paper_minutes(rooms, cpu=False) == pytest.approx(5 * per_task / 60)
+
+
+@pytest.mark.parametrize("extra", [[], ["--checkpoint", "x.pt"]])
+def test_full_evaluation_needs_the_committed_paper_checkpoints(tmp_path, extra):
+    # From a folder without results/paper (an installed package), or asked for another checkpoint:
+    # --full cannot run what the projection predicts, and says so before measuring anything.
+    if extra:
+        (tmp_path / "results" / "paper" / "runs").mkdir(parents=True)
+    proc = subprocess.run([sys.executable, "-c", CLI, "bench", "evaluate", "--full", *extra],
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert ("results/paper/runs is not here" if not extra else "takes no --checkpoint") in proc.stderr

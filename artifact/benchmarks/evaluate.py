@@ -9,11 +9,17 @@ Each room's batched world (one task per room and worker) is timed in three parts
 build, first spawns), the steady part (every slot running an episode) and the tail (the queue
 empty, slots parked while the last episodes end). The projection to the paper's 162,000 episodes
 scales them to the paper pipeline's tasks: per checkpoint one task of 3 x 1000 episodes a room,
-two checkpoints at a time on the two cores; the steady rate and the episode length are each
-room's own, the set-up and tail cost what they cost here, once a task. It is pessimistic in one
-way: every episode here computes its shortest path, while in the paper run the evaluations that
-share a worker process share their episodes' paths (the same spawns for every checkpoint).
+two checkpoints at a time on the two cores, so five rounds for nine checkpoints (the last runs
+alone); the steady rate and the episode length are each room's own, the set-up and tail cost what
+they cost here, once a task. It is pessimistic in one way: every episode here computes its
+shortest path, while in the paper run the evaluations that share a worker process share their
+episodes' paths (the same spawns for every checkpoint).
 `projected_paper_minutes_from_rate` is the plain extrapolation of the whole run's episode rate.
+
+--full then runs what the projection predicts: the paper pipeline's nine evaluate steps on the
+committed paper run's checkpoints, as `reproduce-all` runs them (two at a time), projects again,
+and reports their wall time (`full_minutes`) and the relative error of the two projections' mean
+(goal: within 10 %).
 
 --phases instead profiles one room and seed in this process: where the milliseconds of 1000
 environment steps and of one episode go (PhysX, lidar, world step, policy, spawns, shortest paths,
@@ -23,6 +29,7 @@ the rollout's bookkeeping), in CPU ms of this thread and wall ms.
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -40,7 +47,9 @@ PAPER_EPISODES = 3 * 3 * 6 * 3 * 1000  # methods x training seeds x rooms x eval
 PAPER_CHECKPOINTS = 9  # one evaluation each (reproduce-all's evaluate steps, workers=1)
 PAPER_TASK_EPISODES = 3 * 1000  # one task per room: eval seeds x episodes
 PAPER_CORES = 2  # reproduce-all --jobs 2: two evaluations at a time
+PAPER_ROUNDS = math.ceil(PAPER_CHECKPOINTS / PAPER_CORES)  # nine evaluations two at a time: five rounds, the last alone
 GOAL_MINUTES = 6.0
+PROJECTION_GOAL = 0.10  # |projection - real full evaluation| / real
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,6 +64,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="instead: time each phase of the episodes of one room and the first seed, in this process "
                         "(after a warm-up of one world's worth of episodes)")
     p.add_argument("--room", default="finalEnv", help="the room --phases runs in (default finalEnv)")
+    p.add_argument("--full", action="store_true",
+                   help="also run the paper pipeline's nine evaluations of ./results/paper's checkpoints as "
+                        "reproduce-all does (two at a time, into a temporary folder) and report their wall time "
+                        "beside the projection (long: 10 to 30 minutes)")
 
 
 def _untrained_checkpoint(folder: Path) -> Path:
@@ -98,6 +111,8 @@ def _checkpoint(args: argparse.Namespace, tmp: str) -> tuple[str, str]:
 def run(args: argparse.Namespace) -> dict:
     if args.phases:
         return phases(args)
+    if args.full:
+        return full(args)
     from safenav_recipes.evaluation import TEST_ROOMS, EvalConfig, evaluate, resolve_workers
 
     seeds = tuple(int(s) for s in args.seeds.split(","))
@@ -117,7 +132,7 @@ def run(args: argparse.Namespace) -> dict:
     rooms = _per_room(timing["tasks"])
     tasks = timing["tasks"]
     task_s = sum(t["setup_s"] + t["steady_s"] + t["tail_s"] for t in tasks)
-    projected = {kind: _paper_seconds(rooms, cpu=kind == "cpu") / PAPER_CORES / 60 for kind in ("wall", "cpu")}
+    projected = {kind: _paper_minutes(rooms, cpu=kind == "cpu") for kind in ("wall", "cpu")}
     return {
         "checkpoint": name,
         "rooms": len(TEST_ROOMS),
@@ -158,6 +173,57 @@ def run(args: argparse.Namespace) -> dict:
     }
 
 
+def full(args: argparse.Namespace) -> dict:
+    """The projection, then the paper evaluation it projects, run for real, then the projection again.
+
+    The nine evaluate steps of the paper profile, with their configuration, worker count and
+    order as `reproduce-all --profile paper --jobs 2` runs them, on the checkpoints of
+    ./results/paper/runs (read in place), written into a temporary folder that is removed.
+    A shared machine's speed drifts over half an hour, so the projection is measured before
+    and after the real evaluation and their mean is held against it.
+    """
+    import sys
+    from dataclasses import replace
+
+    from safenav_artifact.errors import BadInput
+    from safenav_artifact.pipeline import Pipeline
+    from safenav_artifact.profiles import get_profile
+    from safenav_artifact.steps import build_steps
+
+    source = Path("results") / "paper" / "runs"
+    if not source.is_dir():
+        raise BadInput(f"--full evaluates the committed paper run's checkpoints, and {source} is not here "
+                       "(run it from a checkout)")
+    if args.checkpoint:
+        raise BadInput("--full evaluates the paper run's nine checkpoints; it takes no --checkpoint")
+    projection_args = argparse.Namespace(**{**vars(args), "full": False})
+    before = run(projection_args)
+    steps = [replace(s, deps=()) for s in build_steps(get_profile("paper")) if s.id.startswith("evaluate/")]
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "runs").symlink_to(source.resolve(), target_is_directory=True)
+        t0 = time.perf_counter()
+        records = Pipeline(steps, tmp).run(
+            jobs=PAPER_CORES, progress=lambda sid, what: print(f"{sid}: {what}", file=sys.stderr, flush=True))
+        seconds = time.perf_counter() - t0
+    after = run(projection_args)
+    minutes = seconds / 60
+    kinds = ("projected_paper_minutes", "projected_paper_minutes_cpu", "projected_paper_minutes_from_rate")
+    mean = {k: (before[k] + after[k]) / 2 for k in kinds}
+    # (projection - real) / real: > 0 where the projection overestimates.
+    error = {k: (mean[k] - minutes) / minutes for k in kinds}
+    return {
+        **before,
+        "after": {k: after[k] for k in (*kinds, "steady_steps_per_s", "steady_steps_per_cpu_s", "seconds")},
+        "projection_mean": mean,
+        "full_evaluations": len(records), "full_minutes": minutes,
+        "full_step_seconds": {sid: rec["seconds"] for sid, rec in records.items()},
+        "projection_error": error,
+        "projection_goal": PROJECTION_GOAL,
+        "projection_meets_goal": abs(error["projected_paper_minutes"]) <= PROJECTION_GOAL,
+        "full_meets_goal": minutes < GOAL_MINUTES,
+    }
+
+
 def _per_room(tasks: list[dict]) -> dict[str, dict[str, float]]:
     """Per room, over its tasks: steady env steps and seconds (summed), and set-up, tail seconds and
     tail env steps per task (means), mean episode steps."""
@@ -178,14 +244,22 @@ def _per_room(tasks: list[dict]) -> dict[str, dict[str, float]]:
     return out
 
 
-def _paper_seconds(rooms: dict[str, dict[str, float]], cpu: bool) -> float:
-    """Process seconds of the paper's evaluation: per checkpoint and room one task of PAPER_TASK_EPISODES."""
+def _paper_minutes(rooms: dict[str, dict[str, float]], cpu: bool) -> float:
+    """Wall minutes of the paper's evaluation: PAPER_ROUNDS rounds of one checkpoint's evaluation each.
+
+    Equal evaluations two at a time cannot finish in 4.5 evaluations' time; the ninth runs alone.
+    """
+    return PAPER_ROUNDS * _checkpoint_seconds(rooms, cpu) / 60
+
+
+def _checkpoint_seconds(rooms: dict[str, dict[str, float]], cpu: bool) -> float:
+    """Process seconds of one checkpoint's evaluation: per room one task of PAPER_TASK_EPISODES."""
     c = "_cpu" if cpu else ""
     total = 0.0
     for r in rooms.values():
         steady_steps = max(0.0, PAPER_TASK_EPISODES * r["mean_steps"] - r["tail_steps"])
         total += r[f"setup{c}_s"] + steady_steps * r[f"steady{c}_s"] / r["steady_steps"] + r[f"tail{c}_s"]
-    return PAPER_CHECKPOINTS * total
+    return total
 
 
 # -- per-phase profile (`--phases`) --------------------------------------------
