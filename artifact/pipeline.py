@@ -31,6 +31,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+from safenav_artifact.numerics import numerics_state
 from safenav_recipes.atomic import write_json
 
 
@@ -100,8 +101,14 @@ def cpu_type() -> dict[str, Any]:
 
 
 def machine() -> dict[str, Any]:
+    """What a manifest records of the machine: its CPU type and the float-kernel pin in force beside it."""
     return {"node": platform.node(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "platform": platform.platform(), "cpu": cpu_type()}
+            "platform": platform.platform(), "cpu": cpu_type(), "numerics": numerics_state()}
+
+
+def step_machine() -> dict[str, Any]:
+    """What each step record holds of the machine that made it: CPU type and numerics pin."""
+    return {"cpu": cpu_type(), "numerics": numerics_state()}
 
 
 class Pipeline:
@@ -197,7 +204,7 @@ class Pipeline:
                 for fut in pool.wait_any(list(running)):
                     sid = running.pop(fut)
                     try:
-                        outputs, seconds = pool.result(fut)
+                        outputs, seconds, machine_of_step = pool.result(fut)
                     except StepFailed:
                         raise
                     except Exception as e:
@@ -206,7 +213,7 @@ class Pipeline:
                     write_json(self.record_path(sid), {
                         "id": sid, "key": self.keys[sid], "config": s.config, "deps": list(s.deps),
                         "seeds": {k: v for k, v in s.config.items() if "seed" in k},
-                        "code_version": code_version(), "seconds": round(seconds, 2),
+                        "code_version": code_version(), "machine": machine_of_step, "seconds": round(seconds, 2),
                         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "outputs": outputs,
                     })
                     done.add(sid)
@@ -217,13 +224,13 @@ class Pipeline:
         return {sid: self.record(sid) for sid in self.steps}
 
 
-def run_step(step: Step, out_dir: str) -> tuple[dict, float]:
-    """Run one step in this process; returns (outputs, seconds)."""
+def run_step(step: Step, out_dir: str) -> tuple[dict, float, dict]:
+    """Run one step in this process; returns (outputs, seconds, the CPU and numerics it ran with)."""
     module, name = step.func.split(":")
     fn = getattr(importlib.import_module(module), name)
     start = time.perf_counter()
     outputs = fn(step.config, Path(out_dir)) or {}
-    return outputs, time.perf_counter() - start
+    return outputs, time.perf_counter() - start, step_machine()
 
 
 def _die_with_parent(parent: int) -> None:
@@ -304,7 +311,7 @@ class _RayPool:
             address = os.environ.get("RAY_ADDRESS")
             # A local instance's workers see this process's import path (step modules included);
             # on a cluster the artifact is installed on every node.
-            env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}}
+            env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p), **numerics_state()["env"]}}
             ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
                      log_to_driver=False, runtime_env=env)
         self.remote = ray.remote(num_cpus=1)(run_step)
