@@ -21,7 +21,33 @@ TABLE2 = {
 # Training (Fig. 4a): E2E needs about 6M steps to a constant high success rate, above 80 %.
 E2E_TRAINING_SUCCESS = 0.80
 
-METHOD_NAMES = {"e2e": "E2E", "tol": "ToL", "ft": "FT"}
-
 # Section 4.1: "the steps required to reach the constant high success rate by the E2E methodology ... are 6M".
 E2E_STEPS_TO_HIGH_SUCCESS = 6_000_000
+
+# Table 2's spread is over "the 5 best models x 3 seeds" of each method.
+TABLE2_NETWORKS = 15
+
+
+class _Names(dict):
+    """A method the paper does not name is shown by its own name."""
+
+    def __missing__(self, key: str) -> str:
+        return key
+
+
+METHOD_NAMES = _Names({"e2e": "E2E", "tol": "ToL", "ft": "FT"})
+
+
+def method_name(method: str) -> str:
+    """How a method is shown: the paper's name for its three, the method's own name otherwise."""
+    return METHOD_NAMES[method]
+
+
+def paper_table1(method: str, room: str) -> float | None:
+    """The paper's Table 1 gain of `method` in `room` ("average": its total average); None where it has none."""
+    return TABLE1.get(method, {}).get(room)
+
+
+def paper_table2(method: str, prop: str) -> tuple[float, float | None] | None:
+    """The paper's Table 2 (mean, std) of `method` and property `prop` ("mean": over its five); None: none."""
+    return TABLE2.get(method, {}).get(prop)

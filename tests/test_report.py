@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from safenav_artifact.report import claims as rules
@@ -31,6 +32,7 @@ def test_equivalence_and_threshold_verdicts():
 def test_the_summary_reads_finished_and_running_conditions(tmp_path):
     # A finished condition (the committed quick folder standing in for `paper`) and one still running.
     shutil.copytree(ROOT / "results" / "quick" / "tables", tmp_path / "paper" / "tables")
+    shutil.copy(ROOT / "results" / "quick" / "manifest.json", tmp_path / "paper" / "manifest.json")
     running = tmp_path / "released"
     run = running / "runs" / "e2e-s0"
     run.mkdir(parents=True)
@@ -38,20 +40,21 @@ def test_the_summary_reads_finished_and_running_conditions(tmp_path):
     (running / "manifest.json").write_text(json.dumps({"profile": profile, "status": "incomplete"}))
     shutil.copy(ROOT / "results" / "paper" / "runs" / "e2e-s0" / "metrics.csv", run / "metrics.csv")
     (run / "done.json").write_text("{}")
-    write_summary(tmp_path)
+    shutil.copy(ROOT / "results" / "quick" / "runs" / "e2e-s0" / "config.json", run / "config.json")
+    write_summary(tmp_path, [tmp_path / "paper", running])
     text = (tmp_path / "SUMMARY.md").read_text()
     paper = {c["id"]: c for c in json.loads((tmp_path / "paper" / "tables" / "claims.json").read_text())["claims"]}
     c2 = next(line for line in text.splitlines() if line.startswith("| C2:"))
     assert paper["C2"]["effect"] in c2 and f"**{paper['C2']['verdict']}**" in c2 and "in progress" in c2
     c0 = next(line for line in text.splitlines() if line.startswith("| C0:"))
     assert "0.29M" in c0 and "E2E only, 1 of 3 seeds" in c0  # the committed paper run's seed 0 passes 80 % at 0.29M
-    assert c0.count("not run") == 3 and (tmp_path / "summary.png").exists()
+    assert c0.count("|") == 5 and (tmp_path / "summary.png").exists()  # claim, paper, the two folders given
     # The plain-words section: each condition under its verdict, the unfinished ones as not yet measured.
     table1 = next(line for line in text.splitlines() if line.startswith("- Table 1's effect"))
     verdict = paper["C2"]["verdict"]
-    listed = "reproduced (confirmed) by paper preset" if verdict == "confirmed" else f"{verdict} in paper preset"
+    listed = "reproduced (confirmed) by `quick`" if verdict == "confirmed" else f"{verdict} in `quick`"
     assert listed in table1 and paper["C2"]["effect"] in table1
-    assert "not yet measured in" in table1 and "released preset (the build's world)" in table1.split("not yet")[1]
+    assert "not yet measured in" in table1 and "`quick`" in table1.split("not yet")[1]  # the running copy
 
 
 def test_one_seed_per_method_compares_networks_over_episodes_and_decides_nothing_else():
@@ -73,7 +76,7 @@ def test_one_seed_per_method_compares_networks_over_episodes_and_decides_nothing
         assert claims[cid]["verdict"] == "inconclusive", cid
         assert "no interval over training runs" in claims[cid]["note"]
         assert "two or more training seeds" in claims[cid]["settle"]
-    # With all three seeds the same folder keeps its bootstrap over seeds.
+    # With all three seeds the same folder keeps its interval over seeds.
     full = {c["id"]: c for c in rules.measure_claims(load_folder(out, json.loads((out / "manifest.json").read_text())["profile"]))}
     assert "compares these trained networks" not in full["C2"]["note"]
 
@@ -89,7 +92,7 @@ def test_the_summary_shows_c2_of_a_running_one_seed_condition_once_e2e_and_tol_a
     for m in ("e2e", "tol"):
         shutil.copytree(quick / "runs" / f"{m}-s0", running / "runs" / f"{m}-s0")
         shutil.copytree(quick / "eval" / f"{m}-s0", running / "eval" / f"{m}-s0")
-    write_summary(tmp_path)
+    write_summary(tmp_path, [running])
     lines = (tmp_path / "SUMMARY.md").read_text().splitlines()
     c2 = next(line for line in lines if line.startswith("| C2:"))
     assert "evaluated; the other steps in progress" in c2
@@ -97,3 +100,112 @@ def test_the_summary_shows_c2_of_a_running_one_seed_condition_once_e2e_and_tol_a
     assert "evaluated" not in c3 and "in progress" in c3
     c0 = next(line for line in lines if line.startswith("| C0:"))
     assert "1 of 1 seeds" in c0 and "**inconclusive**" in c0.split("|")[-2]  # one run: no interval
+
+
+# -- a fourth method and a sixth property: the report iterates over what the folder holds ---------------
+
+
+def _with_fourth_method_and_sixth_property(tmp_path: Path) -> tuple[Path, dict]:
+    """A copy of results/quick with a method `tol2` (ToL's files under a new name, its collisions changed)
+    and a property `Theta5` (Theta4's rows, other rates) in every verification file."""
+    out = tmp_path / "quick"
+    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt"))  # not read by reports
+    profile = json.loads((out / "manifest.json").read_text())["profile"]
+    for s in profile["train_seeds"]:
+        shutil.copytree(out / "runs" / f"tol-s{s}", out / "runs" / f"tol2-s{s}")
+        shutil.copytree(out / "eval" / f"tol-s{s}", out / "eval" / f"tol2-s{s}")
+        summary = out / "eval" / f"tol2-s{s}" / "summary.json"
+        doc = json.loads(summary.read_text())
+        for row in doc["summary"]:
+            row["collision_rate"] = row["collision_rate"] / 2
+        summary.write_text(json.dumps(doc))
+        for suffix in ("", "-states"):
+            doc = json.loads((out / "verify" / f"tol-s{s}{suffix}.json").read_text())
+            (out / "verify" / f"tol2-s{s}{suffix}.json").write_text(json.dumps({**doc, "run": f"tol2-s{s}"}))
+    for path in sorted((out / "verify").glob("*.json")):
+        doc = json.loads(path.read_text())
+        extra = [{**r, "property": "Theta5"} for r in doc["rows"] if r["property"] == "Theta4"]
+        for r in extra:
+            if "estimate" in r:
+                r["estimate"] /= 2
+            if r.get("realizable"):
+                r["realizable"] = {**r["realizable"], "rate": r["realizable"]["rate"] / 2}
+        path.write_text(json.dumps({**doc, "rows": doc["rows"] + extra}))
+    profile["methods"] = [*profile["methods"], "tol2"]
+    (out / "manifest.json").write_text(json.dumps({**json.loads((out / "manifest.json").read_text()),
+                                                   "profile": profile}))
+    return out, profile
+
+
+def _md_rows(path: Path) -> list[list[str]]:
+    return [[c.strip() for c in line.strip("|").split("|")] for line in path.read_text().splitlines()
+            if line.startswith("| ")]
+
+
+def test_a_fourth_method_and_a_sixth_property_are_in_every_table_report_and_summary(tmp_path):
+    from safenav_artifact.report import write_report
+    from safenav_artifact.report.data import ReportError
+
+    out, profile = _with_fourth_method_and_sixth_property(tmp_path)
+    written = write_report(out, profile)
+    t1 = {r[0]: r for r in _md_rows(out / "tables" / "table1_collision_gain.md")}
+    assert set(t1) == {"Method", "ToL", "FT", "tol2"}
+    assert all(cell.endswith("(-)") for cell in t1["tol2"][1:])  # no paper value for a method of one's own
+    assert all(not cell.endswith("(-)") for cell in t1["ToL"][1:])
+    t2 = _md_rows(out / "tables" / "table2_violation_rate.md")
+    cells = {(r[0], r[1]): r for r in t2}
+    props = [f"Theta{k}" for k in range(6)]
+    for p in props:
+        for m in ("ToL", "E2E", "FT", "tol2"):
+            assert (p, m) in cells, (p, m)
+    assert cells[("Theta5", "ToL")][3] == "-" and cells[("Theta0", "tol2")][3] == "-"
+    assert cells[("Theta0", "ToL")][3] == "5.7 ± 0.3"
+    # Table 2's means and C4 average the same six properties.
+    mean = {m: float(cells[("Mean", m)][2]) for m in ("ToL", "FT", "E2E")}
+    c4 = next(c for c in written["claims"] if c["id"] == "C4")
+    assert c4["value"][0] == pytest.approx(mean["FT"] - mean["ToL"], abs=0.01)
+    report = (out / "REPORT.md").read_text()
+    assert "tol2" in report and "Theta5" in report and "mean over the 6 properties" in report
+    assert "five" not in report and "15 cells" not in report
+    lottery = json.loads((out / "tables" / "seed_lottery.json").read_text())
+    assert set(lottery["methods"]) == {"tol", "ft", "tol2"} and lottery["methods"]["tol2"]["target"] is None
+    assert len(lottery["methods"]["tol2"]["pairs"]) == 9
+    summary_root = tmp_path / "summary"
+    summary_root.mkdir()
+    write_summary(summary_root, [out])
+    text = (summary_root / "SUMMARY.md").read_text()
+    assert "| `quick` | 0 | 1 |" in text and "tol2" in text.split("## The seed lottery")[1]
+    assert (summary_root / "seed_lottery.png").exists()
+
+    # Without FT: the claims about FT are not measured, and the report says why.
+    written = write_report(out, {**profile, "methods": ["e2e", "tol", "tol2"]})
+    assert {c["id"] for c in written["claims"]} == {"C0", "C1", "C2"}
+    missing = json.loads((out / "tables" / "claims.json").read_text())["not_measured"]
+    assert [x["id"] for x in missing] == ["C3", "C4", "C5"] and all("no FT" in x["reason"] for x in missing)
+    assert "Not measured here: C3 (the folder holds no FT)" in (out / "REPORT.md").read_text()
+
+    # A run verified against other properties than the rest: a clear error, not a table that drops them.
+    path = out / "verify" / "e2e-s1.json"
+    doc = json.loads(path.read_text())
+    path.write_text(json.dumps({**doc, "rows": [r for r in doc["rows"] if r["property"] != "Theta5"]}))
+    with pytest.raises(ReportError, match="e2e-s1.json verifies"):
+        write_report(out, profile)
+
+
+def test_each_lottery_pair_is_the_paired_difference_of_its_two_networks(tmp_path):
+    # The committed quick folder's lottery, recomputed from the episode files of one pair.
+    from safenav_artifact.report.data import episode_collisions, load_folder
+    from safenav_artifact.report.lottery import seed_lottery
+
+    out = tmp_path / "quick"
+    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt", "figures"))
+    profile = json.loads((out / "manifest.json").read_text())["profile"]
+    res = load_folder(out, profile)
+    lottery = seed_lottery(res)
+    e2e, tol = (episode_collisions(out, run, res.unseen) for run in ("e2e-s1", "tol-s2"))
+    pair = next(p for p in lottery["methods"]["tol"]["pairs"] if (p["seed"], p["e2e_seed"]) == (2, 1))
+    assert pair["gap"] == pytest.approx(100 * (e2e - tol).mean())
+    assert pair["ci95"][0] < pair["gap"] < pair["ci95"][1]
+    assert pair["reaches"] == (pair["gap"] >= rules.paper_unseen_gain("tol", res.unseen))
+    share = np.mean([p["reaches"] for p in lottery["methods"]["tol"]["pairs"]])
+    assert lottery["methods"]["tol"]["share"] == pytest.approx(share)

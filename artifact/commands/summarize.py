@@ -1,9 +1,12 @@
-"""`artifact summarize`: results/SUMMARY.md and summary.png, each claim in each condition of the study.
+"""`artifact summarize [FOLDER ...]`: SUMMARY.md, each claim in each condition of the study.
 
-Reads tables/claims.json of every condition's results folder (the paper preset per metre,
-per normalised distance, the released world, the authors' learner, and the authors'
-networks in the released world); a folder that is not there shows "not run". The
-reports of the folders write those files; `artifact reproduce-all` runs this at its end.
+A condition is one results folder of `artifact reproduce-all` (its tables/claims.json, written by
+its report), and the authors' released networks where a folder holds them
+(tables/authors_claims.json). The conditions are the folders given, in that order; without any,
+every folder under --results made at the paper's budgets (a pipeline check such as `quick` is
+left out), by name. A folder whose pipeline has not finished shows what its finished steps can
+say. Writes SUMMARY.md, summary.png/.pdf (the claims) and seed_lottery.png/.pdf (every pair of
+networks of a method and E2E) into --results. `artifact reproduce-all` runs this at its end.
 """
 
 from __future__ import annotations
@@ -17,7 +20,11 @@ from safenav_artifact.errors import BadInput
 def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="results/SUMMARY.md: every claim in every condition, with its verdict",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--results", default="results", help="the folder holding the conditions' results folders")
+    p.add_argument("folders", nargs="*", metavar="FOLDER",
+                   help="results folders, one condition each (default: every folder under --results made at the "
+                        "paper's budgets)")
+    p.add_argument("--results", default="results", help="where SUMMARY.md goes, and where folders are found "
+                                                        "by default (default: results)")
     p.set_defaults(func=run)
 
 
@@ -27,6 +34,10 @@ def run(args: argparse.Namespace) -> int:
     root = Path(args.results)
     if not root.is_dir():
         raise BadInput(f"{root}: no such folder")
-    found = write_summary(root)
+    folders = [Path(f) for f in args.folders] or None
+    for f in folders or []:
+        if not (f / "manifest.json").is_file():
+            raise BadInput(f"{f}: not a results folder of artifact reproduce-all (no manifest.json)")
+    found = write_summary(root, folders)
     print(f"{root / 'SUMMARY.md'}: {len(found)} condition(s) with results")
     return 0

@@ -5,16 +5,24 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
 
+from safenav_recipes.errors import InputError
 from safenav_recipes.run_dir import RunDir
 
 from ..steps import run_name
+
+REFERENCE_PREFIX = "authors-"
+"""eval/ and verify/ names of the authors' released networks: "authors-<method>"."""
+
+
+class ReportError(InputError):
+    """A results folder whose files do not fit together (e.g. runs verified against different properties)."""
 
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
 
@@ -37,6 +45,8 @@ class FolderResults:
     """steps/**/*.json: the pipeline's step records (times)."""
     reference: dict[str, dict[str, Any]]
     """The authors' released networks, by method, where the folder holds them: {"evals", "verify"}."""
+    stage_rooms: dict[str, list[str]] = field(default_factory=dict)
+    """Per method, the room of each curriculum stage (from its runs' config.json)."""
 
     @property
     def methods(self) -> list[str]:
@@ -48,7 +58,15 @@ class FolderResults:
 
     @property
     def unseen(self) -> list[str]:
-        return [r for r in self.rooms if r != "finalEnv"]
+        """The test rooms no method trained in."""
+        trained = {room for rooms in self.stage_rooms.values() for room in rooms}
+        return [r for r in self.rooms if r not in trained]
+
+    @property
+    def properties(self) -> list[str]:
+        """The verified properties, in the order of the verification files (every run verified against each)."""
+        return verified_properties({run: rows for run, rows in self.verify.items()
+                                    if any(run in self.runs(m) for m in self.methods)}, self.out)
 
     def runs(self, method: str) -> list[str]:
         return [run_name(method, s) for s in self.profile["train_seeds"]]
@@ -75,7 +93,33 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
         verify={run: _verify_rows(out, run) for run in runs},
         records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
         reference=_reference(out),
+        stage_rooms=read_stage_rooms(out, profile),
     )
+
+
+def read_stage_rooms(out: Path, profile: dict[str, Any]) -> dict[str, list[str]]:
+    """Per method, the rooms of its curriculum's stages, from the first of its runs that holds a config.json."""
+    rooms = {}
+    for m in profile["methods"]:
+        for s in profile["train_seeds"]:
+            config = RunDir(Path(out) / "runs" / run_name(m, s)).config
+            if config.exists():
+                rooms[m] = [stage["room"] for stage in json.loads(config.read_text())["curriculum"]["stages"]]
+                break
+    return rooms
+
+
+def verified_properties(verify: dict[str, list[dict[str, Any]]], out: Path) -> list[str]:
+    """The properties of the verification rows, in order of appearance; ReportError when runs disagree."""
+    found: dict[str, list[str]] = {run: list(dict.fromkeys(r["property"] for r in rows)) for run, rows in verify.items()}
+    if not found:
+        return []
+    first, props = next(iter(found.items()))
+    for run, other in found.items():
+        if set(other) != set(props):
+            raise ReportError(f"{Path(out) / 'verify'}: {run}.json verifies {other} but {first}.json verifies "
+                              f"{props}; verify every run against the same properties")
+    return props
 
 
 def read_eval_summary(out: Path, run: str) -> dict[str, dict[str, Any]]:
@@ -95,13 +139,16 @@ def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
 
 
 def _reference(out: Path) -> dict[str, dict[str, Any]]:
+    """The authors' networks the folder holds evaluated and verified, by method (sorted by name)."""
     found = {}
-    for m in ("e2e", "tol", "ft"):
-        summary, verify = out / "eval" / f"authors-{m}" / "summary.json", out / "verify" / f"authors-{m}.json"
-        if summary.exists() and verify.exists():
-            found[m] = {"evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
-                        "verify": _verify_rows(out, f"authors-{m}")}
-    return found if len(found) == 3 else {}
+    for summary in sorted((out / "eval").glob(f"{REFERENCE_PREFIX}*/summary.json")):
+        name = summary.parent.name
+        verify = out / "verify" / f"{name}.json"
+        if verify.exists():
+            found[name.removeprefix(REFERENCE_PREFIX)] = {
+                "evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
+                "verify": _verify_rows(out, name)}
+    return found
 
 
 def read_metrics(path: Path) -> dict[str, np.ndarray]:

@@ -17,7 +17,17 @@ from safenav_recipes.atomic import atomic_path  # noqa: E402
 from ..paper_numbers import E2E_TRAINING_SUCCESS, METHOD_NAMES  # noqa: E402
 from .data import FolderResults  # noqa: E402
 
-COLORS = {"e2e": "#d62728", "tol": "#1f77b4", "ft": "#2ca02c"}
+
+class _Palette(dict):
+    """The paper's three methods keep their colours; any other method takes the next of tab10's."""
+
+    def __missing__(self, method: str) -> str:
+        free = [c for c in plt.get_cmap("tab10").colors if matplotlib.colors.to_hex(c) not in self.values()]
+        self[method] = matplotlib.colors.to_hex(free[0])
+        return self[method]
+
+
+COLORS = _Palette({"e2e": "#d62728", "tol": "#1f77b4", "ft": "#2ca02c"})
 WINDOW = 100  # episodes in the rolling rates of metrics.csv
 
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import json
 import math
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -11,18 +11,19 @@ from typing import Any
 import numpy as np
 
 from safenav_recipes.atomic import write_json, write_text
-from safenav_recipes.run_dir import RunDir
 
-from ..paper_numbers import METHOD_NAMES
+from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
 from . import claims as claim_rules
 from .data import FolderResults, load_folder
 from .figures import testing_figure, training_figure
+from .lottery import lottery_lines, seed_lottery
 from .reference_policies import measure_reference_claims
+from .statistics import METHOD_SENTENCE
 from .tables import (
     NEAR_SDS,
-    PROPERTIES,
     READING_NAMES,
     READINGS,
+    paper_order,
     readings_layouts,
     readings_present,
     table1,
@@ -34,29 +35,51 @@ CLAIMS_FILE = "claims.json"
 """tables/claims.json: the claims of one folder, read by the summary across folders."""
 
 
+@dataclass
+class Report:
+    """What REPORT.md is written from: the folder's results and everything computed from them."""
+
+    res: FolderResults
+    t1: dict[str, Any]
+    t2: dict[str, Any]
+    claims: list[dict[str, Any]]
+    missing: list[dict[str, str]]
+    """Claims the folder cannot measure, with the methods it lacks."""
+    reference: list[dict[str, Any]]
+    """The authors' networks' claims (paired over episodes)."""
+    readings: dict[str, Any] | None
+    lottery: dict[str, Any]
+    observations: list[str] = field(default_factory=list)
+
+    @property
+    def out(self) -> Path:
+        return self.res.out
+
+    @property
+    def profile(self) -> dict[str, Any]:
+        return self.res.profile
+
+
 def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     """Write tables/, figures/ and REPORT.md of the results folder `out`; returns what was written."""
     res = load_folder(Path(out), profile)
     t1 = table1(res)
     t2 = table2(res)
-    readings = table2_readings(res, t2) if res.reference and readings_present(res.out) else None
-    training_figure(res, _stage_rooms(res))
+    readings = table2_readings(res, t2) if readings_present(res.out, list(res.reference)) else None
+    training_figure(res, res.stage_rooms)
     testing_figure(res)
     claims = claim_rules.measure_claims(res)
-    reference = measure_reference_claims(res.out, res.unseen) if res.reference else []
-    write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims)})
-    _write_markdown(res, t1, t2, claims, _observations(res, t2), reference, readings)
+    missing = claim_rules.not_measured(res.methods)
+    reference = measure_reference_claims(res.out, res.unseen, list(res.reference)) if res.reference else []
+    lottery = seed_lottery(res)
+    write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims),
+                                                   "not_measured": missing, "interval": METHOD_SENTENCE})
+    report = Report(res, t1, t2, claims, missing, reference, readings, lottery)
+    report.observations = _observations(res, t2)
+    write_text(res.out / "REPORT.md", "\n".join(line for section in SECTIONS for line in section(report)))
     listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
                for k in ("tables", "figures")}
     return {**listing, "claims": claims}
-
-
-def _stage_rooms(res: FolderResults) -> dict[str, list[str]]:
-    rooms = {}
-    for m in res.methods:
-        config = json.loads(RunDir(res.out / "runs" / res.runs(m)[0]).config.read_text())
-        rooms[m] = [s["room"] for s in config["curriculum"]["stages"]]
-    return rooms
 
 
 def _finite(x: Any) -> Any:
@@ -78,33 +101,49 @@ def format_ci(ci: list) -> str:
     return f"[{ci[0]:.1f}, {ci[1]:.1f}]"
 
 
+def _seeds(n: int) -> str:
+    return "One training seed" if n == 1 else f"{n} training seeds"
+
+
+def _names(methods: list[str]) -> str:
+    return ", ".join(method_name(m) for m in methods)
+
+
 def _observations(res: FolderResults, t2: dict) -> list[str]:
     """Plain statements of what the numbers show, beyond the claims."""
+    from safenav.preset import get_preset
+
     out = []
+    n_props = len(res.properties)
     devs = {m: float(np.nanmean([np.nanmean(res.per_seed("deviation_mean", m, r)) for r in res.unseen]))
             for m in res.methods}
     out.append("Mean path deviation (travelled / shortest) in the unseen rooms: "
-               + ", ".join(f"{METHOD_NAMES[m]} {v:.3f}" for m, v in devs.items())
+               + ", ".join(f"{method_name(m)} {v:.3f}" for m, v in devs.items())
                + " (the paper: ToL takes longer but safer paths, FT slightly more direct ones).")
     means = {m: t2[m]["mean"]["mean"] for m in res.methods}
+    inputs = get_preset(res.profile.get("preset", "paper")).sensor.obs_size
+    paper = [v[0] for m in TABLE2 for p, v in TABLE2[m].items() if p != "mean"]
     out.append("The estimated violation rates over the paper's input box ("
-               + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in means.items())
-               + ") are measured over 53 independent uniform inputs, so most sampled scans are ones no room can "
-               "produce; they are far above the paper's 5-12 %. The order of the means is "
-               + " < ".join(METHOD_NAMES[m] for m in sorted(means, key=means.get)) + ".")
+               + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in means.items())
+               + f") are measured over {inputs} independent uniform inputs, so most sampled scans are ones no room "
+               f"can produce; the paper reports {min(paper):.1f}-{max(paper):.1f} %. The order of the means is "
+               + " < ".join(method_name(m) for m in sorted(means, key=means.get)) + ".")
     real = {m: t2[m]["mean"]["realizable"] for m in res.methods}
     if all(v is not None for v in real.values()):
         order = sorted(real, key=real.get)
-        holds = [m for m in ("tol", "ft", "e2e") if m in real] == order
+        claimed = [m for m in claim_rules.ORDER if m in real]
+        holds = [m for m in order if m in claimed] == claimed
+        named = " < ".join(method_name(m) for m in claimed)
         out.append("Over realizable states the violation rates are "
-                   + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in real.items())
-                   + " (mean over the five properties): the order is " + " < ".join(METHOD_NAMES[m] for m in order)
-                   + (", so ToL < FT < E2E holds there for the means (C5 says whether beyond the seed spread)."
-                      if holds else ", so ToL < FT < E2E does not hold there."))
+                   + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in real.items())
+                   + f" (mean over the {n_props} properties): the order is "
+                   + " < ".join(method_name(m) for m in order)
+                   + (f", so {named} holds there for the means (C5 says whether beyond the seed spread)."
+                      if holds else f", so {named} does not hold there."))
         cert = {m: t2[m]["mean"]["certified"] for m in res.methods}
         if all(v is not None for v in cert.values()):
             out.append("Certified at eps = 0.01 (no perturbation of the inputs up to 15 cm of range makes a "
-                       "forbidden action win): " + ", ".join(f"{METHOD_NAMES[m]} {v:.1f} %" for m, v in cert.items())
+                       "forbidden action win): " + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in cert.items())
                        + " of the realizable states.")
     else:
         out.append("These verification files hold no realizable-state rates (they were made before those were "
@@ -112,15 +151,16 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
     return out
 
 
-def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference, readings=None) -> None:
-    profile, out = res.profile, res.out
-    n_seeds = len(profile["train_seeds"])
+# -- sections of REPORT.md, in order: each takes the Report and returns its lines ------
+
+
+def _header(r: Report) -> list[str]:
+    profile = r.profile
     lines = [
         f"# Reproduction report — profile `{profile['name']}`", "",
         "Every number below is computed from the files of this folder (runs/, eval/, verify/, steps/) by "
-        "`artifact reproduce-all`; the paper's numbers are from its text and Tables 1 and 2. Intervals over "
-        f"seeds are 95 % percentile bootstraps over the {n_seeds} training seeds (crude with so few seeds). "
-        "Differences of rates are in percentage points (pp).", "",
+        "`artifact reproduce-all`; the paper's numbers are from its text and Tables 1 and 2. "
+        f"{METHOD_SENTENCE} {_seeds(len(profile['train_seeds']))} per method ({_names(r.res.methods)}). Differences of rates are in percentage points (pp).", "",
     ]
     if profile.get("preset", "paper") != "paper":
         lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
@@ -130,21 +170,29 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference,
                   f"(`{profile['train_profile']}`) and {profile['eval_episodes']} episodes per room and seed are "
                   "run. It checks that the pipeline works end to end; its verdicts say nothing about the paper's "
                   "claims. See results/paper/ for the full-scale run.", ""]
-    lines += ["## Claims", "", "| | claim | paper | this reproduction | 95 % CI | verdict |", "|---|---|---|---|---|---|"]
+    return lines
+
+
+def _claims(r: Report) -> list[str]:
+    claims = r.claims
+    lines = ["## Claims", "", "| | claim | paper | this reproduction | 95 % CI | verdict |", "|---|---|---|---|---|---|"]
     for c in claims:
         verdict = f"**{c['verdict']}**" + (f" ({c['note']})" if c["note"] else "")
         lines.append(f"| {c['id']} | {c['claim']} | {c['paper']} | {c['effect']} | {format_ci(c['ci95'])} | {verdict} |")
-    lines += ["", "Verdicts: *confirmed* when the interval excludes zero (or the claim's threshold) in the paper's "
+    lines += [""]
+    if r.missing:
+        lines += ["Not measured here: " + "; ".join(f"{x['id']} ({x['reason']})" for x in r.missing) + ".", ""]
+    lines += ["Verdicts: *confirmed* when the interval excludes zero (or the claim's threshold) in the paper's "
               "direction, *refuted* when it excludes the paper's own effect (or lies wholly outside the claim's "
               "margin), *inconclusive* otherwise. Per claim: "
               + "; ".join(f"{c['id']}: {c['rule']}" for c in claims) + ".", ""]
-    if reference:
+    if r.reference:
         lines += ["The authors' released networks (one network per method, each trained once in the authors' "
                   "build, run here in this world with sampled actions), compared on the same seeded episodes:", "",
                   "| | claim | paper | the authors' networks here | 95 % CI (episodes) | verdict |",
                   "|---|---|---|---|---|---|"]
         lines += [f"| {c['id']} | {c['claim']} | {c['paper']} | {c['effect']} | {format_ci(c['ci95'])} | "
-                  f"**{c['verdict']}** |" for c in reference]
+                  f"**{c['verdict']}** |" for c in r.reference]
         lines += ["", "Their interval covers the evaluation's noise only: with one network per method it cannot "
                   "say how much of the difference a second training run would keep.", ""]
     open_claims = [c for c in claims if c["verdict"] != claim_rules.CONFIRMED]
@@ -162,48 +210,91 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference,
             else:
                 lines.append(f"- {c['id']}: {c['settle']}.")
         lines.append("")
-    lines += ["## Table 1: collision-rate gain over E2E (pp)", "",
-              (out / "tables" / "table1_collision_gain.md").read_text(), "",
-              "## Table 2: violation rate (%)", "",
-              (out / "tables" / "table2_violation_rate.md").read_text(), "",
-              "The box estimate samples the property's input box uniformly: a Clopper-Pearson interval of "
-              f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % "
-              "per network, and ± is the spread between networks. No sound bracket over the whole box is shown: "
-              "over a box that wide in 53 dimensions every tanh relaxation is flat, so CROWN's bounds are "
-              "constants ([0, 100] %), and splitting cannot shrink the box in enough dimensions to change that. "
-              "The paper's numbers came from ProVe's semi-formal mode, which is not sound. "
-              f"The realizable rate is taken over {profile.get('realizable_states', 10_000)} states per property "
-              "drawn in the test rooms (robot poses uniform over the free space, the preset's lidar, goals by the "
-              "spawn rule) that meet the property's precondition; the certified share is over the first "
-              f"{profile.get('certify_states', 1_000)} of them (CROWN on each state's L-infinity ball; "
-              "docs/verification.md).", "",
-              *(_readings_section(out, readings) if readings else []),
-              "## Figures", "", "![training](figures/training.png)", "",
-              "Training: rolling success in the room of each stage, median over seeds, band = min..max.", "",
-              "![testing](figures/testing.png)", ""]
-    lines += ["## Observations", "", *[f"- {o}" for o in observations], ""]
-    if res.records:
-        lines += ["## Wall time per step (from the step records)", "", "| step | seconds |", "|---|---|",
-                  *[f"| {r['id']} | {r['seconds']:.0f} |" for r in res.records]]
-        ends = [datetime.strptime(r["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for r in res.records]
-        span = max(ends) - min(e - r["seconds"] for e, r in zip(ends, res.records, strict=True))
-        total = sum(r["seconds"] for r in res.records)
-        lines += [f"| **sum of step times** | {total:.0f} ({total / 3600:.2f} h) |",
-                  f"| **wall time, first step start to last step end** | {span:.0f} ({span / 3600:.2f} h) |", ""]
-    lines += ["How this artifact's world and learner differ from the paper's text and the authors' code: "
-              "docs/fidelity.md.", ""]
-    write_text(out / "REPORT.md", "\n".join(lines))
+    return lines
 
 
-def _readings_section(out: Path, r: dict[str, Any]) -> list[str]:
+def _tables(r: Report) -> list[str]:
+    profile, out = r.profile, r.out
+    inputs = _obs_size(profile)
+    return ["## Table 1: collision-rate gain over E2E (pp)", "",
+            (out / "tables" / "table1_collision_gain.md").read_text(), "",
+            "## Table 2: violation rate (%)", "",
+            (out / "tables" / "table2_violation_rate.md").read_text(), "",
+            "The box estimate samples the property's input box uniformly: a Clopper-Pearson interval of "
+            f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % "
+            "per network, and ± is the spread between networks. No sound bracket over the whole box is shown: "
+            f"over a box that wide in {inputs} dimensions every tanh relaxation is flat, so CROWN's bounds are "
+            "constants ([0, 100] %), and splitting cannot shrink the box in enough dimensions to change that. "
+            "The paper's numbers came from ProVe's semi-formal mode, which is not sound. "
+            f"The realizable rate is taken over {profile.get('realizable_states', 10_000)} states per property "
+            "drawn in the test rooms (robot poses uniform over the free space, the preset's lidar, goals by the "
+            "spawn rule) that meet the property's precondition; the certified share is over the first "
+            f"{profile.get('certify_states', 1_000)} of them (CROWN on each state's L-infinity ball; "
+            "docs/verification.md).", "",
+            *(_readings_section(out, r.readings, r.res.properties) if r.readings else [])]
+
+
+def _obs_size(profile: dict[str, Any]) -> int:
+    from safenav.preset import get_preset
+
+    return get_preset(profile.get("preset", "paper")).sensor.obs_size
+
+
+def _lottery(r: Report) -> list[str]:
+    return lottery_lines(r.lottery, r.out)
+
+
+FIGURES = [
+    ("training", "Training: rolling success in the room of each stage, median over seeds, band = min..max."),
+    ("testing", ""),
+]
+"""REPORT.md's figures, in order: (figures/<name>.png, the caption below it; "" for none)."""
+
+
+def _figures(r: Report) -> list[str]:
+    lines = ["## Figures", ""]
+    for name, caption in FIGURES:
+        if (r.out / "figures" / f"{name}.png").exists():
+            lines += [f"![{name}](figures/{name}.png)", ""] + ([caption, ""] if caption else [])
+    return lines
+
+
+def _observations_section(r: Report) -> list[str]:
+    return ["## Observations", "", *[f"- {o}" for o in r.observations], ""]
+
+
+def _wall_time(r: Report) -> list[str]:
+    records = r.res.records
+    if not records:
+        return []
+    lines = ["## Wall time per step (from the step records)", "", "| step | seconds |", "|---|---|",
+             *[f"| {x['id']} | {x['seconds']:.0f} |" for x in records]]
+    ends = [datetime.strptime(x["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for x in records]
+    span = max(ends) - min(e - x["seconds"] for e, x in zip(ends, records, strict=True))
+    total = sum(x["seconds"] for x in records)
+    return lines + [f"| **sum of step times** | {total:.0f} ({total / 3600:.2f} h) |",
+                    f"| **wall time, first step start to last step end** | {span:.0f} ({span / 3600:.2f} h) |", ""]
+
+
+def _footer(r: Report) -> list[str]:
+    return ["How this artifact's world and learner differ from the paper's text and the authors' code: "
+            "docs/fidelity.md.", ""]
+
+
+SECTIONS = [_header, _claims, _tables, _lottery, _figures, _observations_section, _wall_time, _footer]
+"""REPORT.md, section by section; a new section is one more function here."""
+
+
+def _readings_section(out: Path, r: dict[str, Any], props: list[str]) -> list[str]:
     """Table 2 of the authors' networks under both readings, and what the numbers say about them."""
-    from ..paper_numbers import TABLE2
+    from ..paper_numbers import paper_table2
 
     lay = readings_layouts()
     rel, pap = lay["released"], lay["paper"]
     lit = r["compiled"][0]
     rates = r["rates"]
-    methods = ("tol", "e2e", "ft")
+    methods = paper_order(r["methods"])
+    paper_t0 = {m: paper_table2(m, "Theta0") for m in methods if paper_table2(m, "Theta0") is not None}
 
     def listing(names: list[str]) -> str:
         return ", ".join(names)
@@ -222,7 +313,7 @@ def _readings_section(out: Path, r: dict[str, Any]) -> list[str]:
              "property holds when some output of the right-hand list beats every output of the left-hand list, "
              "and outputs in neither list are free; the by-meaning compiler uses the same comparison. The stricter "
              "reading max(forbidden) < min(allowed) (every right-hand output above every left-hand one) gives "
-             "the literal Theta0 (box) " + ", ".join(f"{METHOD_NAMES[m]} {r['strict'][m]:.2f} %" for m in methods)
+             "the literal Theta0 (box) " + ", ".join(f"{method_name(m)} {r['strict'][m]:.2f} %" for m in methods)
              + ".", "",
              "The box reads each ray's wall-hit and no-hit flags as continuous inputs over [0, 1], although the "
              "build only produces 0 or 1 (and never both 1). In the literal box the flags "
@@ -230,40 +321,43 @@ def _readings_section(out: Path, r: dict[str, Any]) -> list[str]:
              + "; ".join(f"beam {b} ({a:+.1f} deg) reads {' or '.join(kinds)}" for b, a, kinds in flag_rays)
              + ". The \"0/1 flags\" columns draw each ray's flags uniformly among the combinations its box "
              "admits (a beam that hits nothing reads range 1.0).", ""]
-    paper_t0 = {m: TABLE2[m]["Theta0"] for m in methods}
+    with_paper = list(paper_t0)
+    n = len(with_paper)
+    words = {1: "the one network", 2: "both networks", 3: "the three networks"}.get(n, f"the {n} networks")
     verdicts = []
     for key in READINGS:
-        near = [m for m in methods if r["near"][key][m]]
-        vals = ", ".join(f"{METHOD_NAMES[m]} {rates[m][key]['Theta0']:.2f}" for m in methods)
-        order = sorted(methods, key=lambda m: rates[m][key]["Theta0"])
-        same_order = order == sorted(methods, key=lambda m: paper_t0[m][0])
+        near = [m for m in with_paper if r["near"][key][m]]
+        vals = ", ".join(f"{method_name(m)} {rates[m][key]['Theta0']:.2f}" for m in methods)
+        order = sorted(with_paper, key=lambda m: rates[m][key]["Theta0"])
+        same_order = order == sorted(with_paper, key=lambda m: paper_t0[m][0])
         verdicts.append(f"- {READING_NAMES[key]}: {vals} %; within {NEAR_SDS:.0f} standard deviations of the paper "
-                        f"for {listing([METHOD_NAMES[m] for m in near]) if near else 'no network'}; order "
-                        + " < ".join(METHOD_NAMES[m] for m in order)
+                        f"for {listing([method_name(m) for m in near]) if near else 'no network'}; order "
+                        + " < ".join(method_name(m) for m in order)
                         + (" (the paper's order)." if same_order else " (not the paper's order)."))
-    counts = {key: sum(r["near"][key].values()) for key in READINGS}
+    counts = {key: sum(r["near"][key][m] for m in with_paper) for key in READINGS}
     best = max(counts.values())
     winners = [READING_NAMES[k] for k in READINGS if counts[k] == best]
-    paper_order = " < ".join(METHOD_NAMES[m] for m in sorted(methods, key=lambda m: paper_t0[m][0]))
+    order_s = " < ".join(method_name(m) for m in sorted(with_paper, key=lambda m: paper_t0[m][0]))
     if best == 0:
-        plain = "Neither reading comes near the paper's Theta0 for any of the three networks."
+        plain = f"Neither reading comes near the paper's Theta0 for any of {words}."
     else:
         near_sets = {k[0] for k in READINGS if counts[k] == best}
         which = "the by-meaning reading" if near_sets == {"meaning"} else (
             "the literal reading" if near_sets == {"literal"} else "both readings")
         plain = (f"Of the two readings, {which} comes nearest the paper's Theta0 ({listing(winners)}: "
-                 f"{best} of the 3 networks within {NEAR_SDS:.0f} of the paper's standard deviations)"
-                 + ("; no reading brings all three near." if best < 3 else "."))
+                 f"{best} of the {n} networks within {NEAR_SDS:.0f} of the paper's standard deviations)"
+                 + (f"; no reading brings all {n} near." if best < n else "."))
     per_network = "; ".join(
-        f"{METHOD_NAMES[m]}: " + (listing([READING_NAMES[k] for k in READINGS if r["near"][k][m]]) or "neither")
-        for m in methods)
+        f"{method_name(m)}: " + (listing([READING_NAMES[k] for k in READINGS if r["near"][k][m]]) or "neither")
+        for m in with_paper)
     plain = f"Readings near the paper's Theta0, per network: {per_network}. " + plain
-    lines += [f"Theta0 beside the paper ({', '.join(f'{METHOD_NAMES[m]} {v[0]:.1f} ± {v[1]:.1f}' for m, v in paper_t0.items())} %; "
-              f"order {paper_order}). A reading comes near a network's value when it lies within "
-              f"{NEAR_SDS:.0f} of the paper's standard deviations (its spread over 15 networks) of it:", "", *verdicts, "",
-              plain + f" Over all five properties, the by-meaning reading is within {NEAR_SDS:.0f} standard deviations "
-              "of the paper in "
-              + " and ".join(f"{r['near_meaning_all'][k]} of 15 cells ({READING_NAMES[k]})"
+    lines += [f"Theta0 beside the paper ({', '.join(f'{method_name(m)} {v[0]:.1f} ± {v[1]:.1f}' for m, v in paper_t0.items())} %; "
+              f"order {order_s}). A reading comes near a network's value when it lies within "
+              f"{NEAR_SDS:.0f} of the paper's standard deviations (its spread over {TABLE2_NETWORKS} networks) of it:",
+              "", *verdicts, "",
+              plain + f" Over all {len(props)} properties, the by-meaning reading is within {NEAR_SDS:.0f} standard "
+              "deviations of the paper in "
+              + " and ".join(f"{r['near_meaning_all'][k]} of {r['cells']} cells ({READING_NAMES[k]})"
                              for k in READINGS if k[0] == "meaning") + ".", ""]
     if pap["same"]:
         lines += [f"For the `paper` preset the two readings coincide: the literal property compiles to the same box "
@@ -287,8 +381,11 @@ def _admitted_flag_kinds(lit: dict[str, Any]) -> list[tuple[int, float, list[str
     for key, (a, b) in lit["bounded"].items():
         lo[int(key[1:])], hi[int(key[1:])] = a, b
     names = ("a wall hit", "nothing hit", "an obstacle hit (not a wall)")
-    beams = sorted({int(k[1:]) // 3 for k in lit["bounded"] if int(k[1:]) % 3 != 2 and int(k[1:]) < 51})
+    per, n_beams = preset.sensor.values_per_beam, preset.sensor.n_beams
+    # The beams whose flag entries (not the distance, the last of each beam's values) the box bounds.
+    beams = sorted({int(k[1:]) // per for k in lit["bounded"]
+                    if int(k[1:]) % per != per - 1 and int(k[1:]) < per * n_beams})
     return [(b, preset.sensor.beam_angles_deg[b], [names[k] for k in admitted_kinds(lo, hi, b)]) for b in beams]
 
 
-__all__ = ["write_report", "PROPERTIES"]
+__all__ = ["write_report", "SECTIONS", "FIGURES"]

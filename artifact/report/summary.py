@@ -1,8 +1,11 @@
-"""results/SUMMARY.md and summary.png: each claim in each condition of the fidelity study, side by side.
+"""results/SUMMARY.md and its figures: each claim in each condition of the fidelity study, side by side.
 
-A condition is one results folder (a world, a reward unit, a learner) or the paper itself.
-Each cell comes from the folder's tables/claims.json, written by its report; a folder that
-is missing shows "not run". Nothing here is typed by hand.
+A condition is one results folder (a world, a reward unit, a learner), or the authors' released
+networks where a folder holds them. The conditions are the folders given, or, by default, every
+results folder under the results root made at the paper's budgets (a pipeline check such as
+`quick` says nothing about the paper). Each cell comes from the folder's tables/claims.json (and
+tables/authors_claims.json, tables/seed_lottery.json), written by its report; a folder whose
+pipeline has not finished shows what its finished steps can say. Nothing here is typed by hand.
 """
 
 from __future__ import annotations
@@ -16,17 +19,29 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from safenav_recipes.atomic import write_text  # noqa: E402
+from safenav_recipes.errors import InputError  # noqa: E402
 from safenav_recipes.run_dir import RunDir  # noqa: E402
 
-from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2  # noqa: E402
-from .claims import finalise, ft_claim, steps_claim, success_claim, tol_claim  # noqa: E402
-from .data import FolderResults, read_eval_summary, read_metrics, run_name  # noqa: E402
+from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, method_name  # noqa: E402
+from .claims import (  # noqa: E402
+    COLLISION_CLAIM,
+    EQUIVALENCE_MARGIN,
+    finalise,
+    ft_claim,
+    paper_order_gaps,
+    steps_claim,
+    success_claim,
+    tol_claim,
+)
+from .data import FolderResults, read_eval_summary, read_metrics, read_stage_rooms, run_name  # noqa: E402
 from .figures import save_figure  # noqa: E402
+from .lottery import LOTTERY_FILE, reaches  # noqa: E402
 from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
-
-UNSEEN = ("envTest1", "envTest2", "envTest3", "envTest4", "envTest5")
+from .reference_policies import CLAIMS_FILE as REFERENCE_CLAIMS_FILE  # noqa: E402
+from .statistics import METHOD_SENTENCE  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -35,49 +50,92 @@ class Condition:
 
     title: str
     """Column heading."""
-    folder: str
-    """Results folder under the results root."""
+    folder: Path
+    """The results folder."""
     claims_file: str = CLAIMS_FILE
     """The claims file inside the folder's tables/."""
+    description: str = ""
+    """What the folder's profile runs (the built-in profile's description, where it is one)."""
+    short: str = ""
+    """A short name for lists and figures (the profile's name)."""
 
+    @property
+    def finished(self) -> bool:
+        return (self.folder / "tables" / self.claims_file).exists()
 
-CONDITIONS = (
-    Condition("the authors' networks, released world", "released", "authors_claims.json"),
-    Condition("paper preset, progress per metre", "paper"),
-    Condition("paper preset, progress per normalised distance", "paper-normalised"),
-    Condition("released preset (the build's world)", "released"),
-    Condition("the authors' learner, released preset, one seed per method", "authors"),
-)
+    @property
+    def reference(self) -> bool:
+        """The authors' released networks, not trained runs."""
+        return self.claims_file == REFERENCE_CLAIMS_FILE
+
 
 CLAIM_TITLES = {
     "C0": f"E2E needs about {E2E_STEPS_TO_HIGH_SUCCESS / 1e6:.0f}M steps to pass {100 * E2E_TRAINING_SUCCESS:.0f} % "
           "rolling success",
-    "C1": "E2E reaches > 80 % rolling training success in finalEnv",
+    "C1": f"E2E reaches > {100 * E2E_TRAINING_SUCCESS:.0f} % rolling training success in finalEnv",
     "C2": "ToL collides less than E2E in the unseen rooms (E2E - ToL, pp)",
-    "C3": "FT is about as safe as E2E in the unseen rooms (E2E - FT within 3 pp)",
+    "C3": f"FT is about as safe as E2E in the unseen rooms (E2E - FT within {EQUIVALENCE_MARGIN:.0f} pp)",
     "C4": "Violation rate ToL < FT < E2E over the paper's input box (pp)",
     "C5": "Violation rate ToL < FT < E2E over realizable states (pp)",
 }
+"""The paper's claims as the summary's rows."""
 
 
-def paper_values() -> dict[str, str]:
-    """The paper's own number for each claim."""
-    tol = sum(TABLE1["tol"][r] for r in UNSEEN) / len(UNSEEN)
-    ft = sum(TABLE1["ft"][r] for r in UNSEEN) / len(UNSEEN)
-    t2 = {m: TABLE2[m]["mean"][0] for m in ("tol", "ft", "e2e")}
-    return {"C0": f"about {E2E_STEPS_TO_HIGH_SUCCESS / 1e6:.0f}M steps", "C1": "> 80 % within 6M steps",
-            "C2": f"{tol:.1f} pp", "C3": f"{ft:.1f} pp",
-            "C4": f"FT - ToL = {t2['ft'] - t2['tol']:.2f} pp, E2E - FT = {t2['e2e'] - t2['ft']:.2f} pp",
-            "C5": "not measured"}
+def _profile(folder: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((folder / "manifest.json").read_text())["profile"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
-def _load(root: Path, cond: Condition) -> dict[str, dict[str, Any]] | None:
-    path = root / cond.folder / "tables" / cond.claims_file
+def discover(root: Path) -> list[Path]:
+    """The results folders under `root` made at the paper's budgets, by name."""
+    return [p for p in sorted(Path(root).iterdir()) if p.is_dir() and (_profile(p) or {}).get("train_profile") == "paper"]
+
+
+def conditions(folders: list[Path]) -> list[Condition]:
+    """The authors' released networks first (where a folder holds them), then each folder's trained runs."""
+    from ..profiles import get_profile
+
+    reference, trained = [], []
+    for folder in folders:
+        profile = _profile(folder) or {"name": folder.name}
+        preset = profile.get("preset", "paper")
+        if (folder / "tables" / REFERENCE_CLAIMS_FILE).exists():
+            reference.append(Condition(f"the authors' networks, {preset} world", folder, REFERENCE_CLAIMS_FILE,
+                                       "the networks released with the paper, run in this world",
+                                       f"the authors' networks ({preset})"))
+        learner = profile.get("learner", "artifact")
+        learner_s = {"artifact": "this artifact's learner", "authors": "the authors' learner"}.get(learner,
+                                                                                                  f"learner {learner}")
+        n = len(profile.get("train_seeds", []))
+        seeds = "one seed per method" if n == 1 else f"{n} seeds per method"
+        try:
+            known = get_profile(profile["name"])
+        except InputError:
+            known = None
+        # The built-in profile's words, where the folder was made with that very profile.
+        same = known is not None and json.loads(json.dumps(known.as_dict())) == profile
+        described = known.description if same else ""
+        trained.append(Condition(f"`{profile['name']}`: {preset} preset, {learner_s}, {seeds}", folder,
+                                 description=described, short=f"`{profile['name']}`"))
+    return reference + trained
+
+
+def _load(cond: Condition) -> dict[str, dict[str, Any]] | None:
+    path = cond.folder / "tables" / cond.claims_file
     if path.exists():
         return {c["id"]: c for c in json.loads(path.read_text())["claims"]}
-    if cond.claims_file == CLAIMS_FILE:
-        return _in_progress(root / cond.folder)
+    if not cond.reference:
+        return _in_progress(cond.folder)
     return None
+
+
+def _not_measured(cond: Condition) -> dict[str, str]:
+    path = cond.folder / "tables" / cond.claims_file
+    if not path.exists():
+        return {}
+    return {x["id"]: x["reason"] for x in json.loads(path.read_text()).get("not_measured", [])}
 
 
 def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
@@ -86,30 +144,30 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     C0 and C1 from the E2E runs that have finished; C2 and C3 where E2E and ToL (or FT) are evaluated for every
     seed of the profile. None when the folder holds no pipeline.
     """
-    manifest = folder / "manifest.json"
-    if not manifest.exists():
+    profile = _profile(folder)
+    if profile is None:
         return None
-    profile = json.loads(manifest.read_text())["profile"]
     seeds = [s for s in profile["train_seeds"] if RunDir(folder / "runs" / run_name("e2e", s)).is_done()]
     if not seeds:
         return {}
     runs = [run_name("e2e", s) for s in seeds]
+    stage_rooms = read_stage_rooms(folder, profile)
     res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
                         curves={r: read_metrics(RunDir(folder / "runs" / r).metrics) for r in runs}, evals={}, verify={},
-                        records=[], reference={})
+                        records=[], reference={}, stage_rooms=stage_rooms)
     found = {}
     for measure in (steps_claim, success_claim):
         claim = finalise(measure(res), len(seeds))
         claim["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
         found[claim["id"]] = claim
-    evaluated = [m for m in ("e2e", "tol", "ft") if all(
+    evaluated = [m for m in profile["methods"] if all(
         (folder / "eval" / run_name(m, s) / name).exists() for s in profile["train_seeds"]
         for name in ("summary.json", "episodes.parquet"))]
     if "e2e" in evaluated:
         res = FolderResults(out=folder, profile={**profile, "methods": evaluated}, curves={},
                             evals={run_name(m, s): read_eval_summary(folder, run_name(m, s))
                                    for m in evaluated for s in profile["train_seeds"]},
-                            verify={}, records=[], reference={})
+                            verify={}, records=[], reference={}, stage_rooms=stage_rooms)
         for method, measure in (("tol", tol_claim), ("ft", ft_claim)):
             if method in evaluated:
                 claim = finalise(measure(res), len(profile["train_seeds"]))
@@ -118,39 +176,66 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     return found
 
 
-def write_summary(root: Path) -> dict[str, Any]:
-    """Write root/SUMMARY.md and root/summary.{png,pdf}; returns the cells by condition."""
+def _where(folder: Path, root: Path) -> str:
+    try:
+        return f"results/{folder.resolve().relative_to(root.resolve()).as_posix()}/"
+    except ValueError:
+        return f"{folder.as_posix()}/"
+
+
+def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, Any]:
+    """Write root/SUMMARY.md, root/summary.{png,pdf} and root/seed_lottery.{png,pdf}; returns the cells by condition.
+
+    `folders`: the conditions' results folders (default: `discover(root)`).
+    """
     root = Path(root)
-    found = {c.title: _load(root, c) for c in CONDITIONS}
-    paper = paper_values()
-    header = ["claim", "the paper", *[c.title for c in CONDITIONS]]
+    conds = conditions([Path(f) for f in folders] if folders is not None else discover(root))
+    found = {c: _load(c) for c in conds}
+    header = ["claim", "the paper", *[c.title for c in conds]]
     rows = []
     for cid, title in CLAIM_TITLES.items():
         cells = []
-        for c in CONDITIONS:
-            claims = found[c.title]
+        for c in conds:
+            claims = found[c]
             if claims is None:
                 cells.append("not run")
             elif cid not in claims:
-                cells.append("in progress" if not (root / c.folder / "tables" / c.claims_file).exists() else "-")
+                reason = _not_measured(c).get(cid)
+                cells.append("in progress" if not c.finished else f"- ({reason})" if reason else "-")
             else:
                 x = claims[cid]
                 cells.append(f"{x['effect']} {format_ci(x['ci95'])} **{x['verdict']}**")
-        rows.append([f"{cid}: {title}", paper[cid], *cells])
+        rows.append([f"{cid}: {title}", _paper_value(cid, found), *cells])
     lines = ["# The fidelity study: each claim in each condition", "",
              "Generated by `artifact summarize` from the results folders' tables/claims.json. Each cell: this "
              "condition's effect, its 95 % interval and its verdict (*confirmed*: the interval excludes zero in "
              "the paper's direction; *refuted*: it excludes the paper's own effect; *inconclusive*: neither; the "
-             "rule of each claim is in the folder's REPORT.md). \"not run\" marks a condition whose results "
-             "folder is not there yet, \"in progress\" one whose pipeline has not finished.", "",
+             "rule of each claim is in the folder's REPORT.md). \"in progress\" marks a condition whose pipeline "
+             "has not finished, \"-\" a claim the condition does not measure.", "",
+             f"{METHOD_SENTENCE} The authors' networks, one per method, are compared over the same seeded "
+             "evaluation episodes with a paired t interval, which covers the evaluation's noise only.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
              *["| " + " | ".join(r) + " |" for r in rows], "",
-             "Conditions: " + "; ".join(f"*{c.title}*: results/{c.folder}/" for c in CONDITIONS) + ".", "",
-             *reproduces(root, found), "",
-             "![summary](summary.png)", ""]
+             "Conditions: " + "; ".join(f"*{c.title}*: {_where(c.folder, root)}"
+                                        + (f" ({c.description})" if c.description else "") for c in conds) + ".", "",
+             *reproduces(conds, found), "",
+             *_settle_lines(conds, found),
+             "![summary](summary.png)", "",
+             "Each claim's effect with its 95 % interval, one row per condition; the paper's value dashed "
+             "(hollow: a value without an interval).", "",
+             *_lottery_section(root, conds)]
     write_text(root / "SUMMARY.md", "\n".join(lines))
-    _figure(root, found)
-    return {k: v for k, v in found.items() if v is not None}
+    _figure(root, conds, found)
+    return {c.title: v for c, v in found.items() if v is not None}
+
+
+def _paper_value(cid: str, found: dict[Condition, dict | None]) -> str:
+    """The paper's number for a claim, as the conditions' claims state it."""
+    for claims in found.values():
+        if claims and cid in claims:
+            text = claims[cid]["paper"]
+            return "not measured" if cid == "C5" else text.split(" (")[0]
+    return "-"
 
 
 READS = {"C0": "the paper's learning curve (C0: E2E needs about 6M steps to pass 80 %)",
@@ -158,7 +243,7 @@ READS = {"C0": "the paper's learning curve (C0: E2E needs about 6M steps to pass
 """The two claims that say whether a condition reproduces the paper at all: its learning speed and its result."""
 
 
-def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
+def reproduces(conds: list[Condition], found: dict[Condition, dict | None]) -> list[str]:
     """Lines saying, for the learning curve and for Table 1's effect, which conditions reproduce it.
 
     A condition reproduces a claim when its verdict is confirmed; the others are listed by verdict, with
@@ -167,15 +252,14 @@ def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
     lines = ["## Which conditions reproduce the paper", ""]
     for cid, what in READS.items():
         by_verdict: dict[str, list[str]] = {"confirmed": [], "refuted": [], "inconclusive": [], "pending": []}
-        for c in CONDITIONS:
-            claims = found[c.title]
-            finished = (root / c.folder / "tables" / c.claims_file).exists()
+        for c in conds:
+            claims = found[c]
             if claims is None or cid not in claims:
-                if claims is None or not finished:
-                    by_verdict["pending"].append(c.title)
+                if claims is None or not c.finished:
+                    by_verdict["pending"].append(c.short)
                 continue  # the claim does not apply to this condition (e.g. no training curve)
             x = claims[cid]
-            by_verdict[x["verdict"]].append(f"{c.title} ({x['effect'].split(' (')[0]})")
+            by_verdict[x["verdict"]].append(f"{c.short} ({x['effect'].split(' (')[0]})")
         parts = [f"reproduced (confirmed) by {'; '.join(by_verdict['confirmed']) or 'no condition'}"]
         parts += [f"{v} in {'; '.join(by_verdict[v])}" for v in ("refuted", "inconclusive") if by_verdict[v]]
         if by_verdict["pending"]:
@@ -184,19 +268,198 @@ def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
     return lines
 
 
-def _figure(root: Path, found: dict[str, dict | None]) -> None:
+def _settle_lines(conds: list[Condition], found: dict[Condition, dict | None]) -> list[str]:
+    """Per condition, how many seeds would decide each inconclusive claim (a power statement)."""
+    items = [f"- {c.short}, {cid}: {x['settle']}." for c in conds for cid, x in (found[c] or {}).items()
+             if x.get("verdict") == "inconclusive" and x.get("settle")]
+    if not items:
+        return []
+    return ["## How many seeds would settle the open claims", "",
+            "For each inconclusive claim, the number of training seeds per method at which its own 95 % interval "
+            "would decide (exclude zero or the paper's effect, or lie inside or wholly outside the margin) with the "
+            "stated chance, under the stated assumptions:", "", *items, ""]
+
+
+# -- the seed lottery ---------------------------------------------------------------------
+
+
+def _lotteries(conds: list[Condition]) -> list[tuple[Condition, dict[str, Any]]]:
+    out = []
+    for c in conds:
+        path = c.folder / "tables" / LOTTERY_FILE
+        if not c.reference and path.exists():
+            doc = json.loads(path.read_text())
+            if doc.get("methods"):
+                out.append((c, doc))
+    return out
+
+
+def _reference_claims(conds: list[Condition]) -> dict[str, dict[str, Any]]:
+    """The authors' networks' C2 and C3 (the first condition that holds them)."""
+    for c in conds:
+        if c.reference and c.finished:
+            return {x["id"]: x for x in json.loads((c.folder / "tables" / c.claims_file).read_text())["claims"]}
+    return {}
+
+
+def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
+    lots = _lotteries(conds)
+    if not lots:
+        return []
+    ref = _reference_claims(conds)
+    methods = _lottery_methods(lots)
+    targets = {m: next(doc["methods"][m]["target"] for _, doc in lots if m in doc["methods"]) for m in methods}
+    claim_of = COLLISION_CLAIM
+    lines = ["## The seed lottery: how likely one network per method shows the paper's effect", "",
+             "The paper compares one trained network per method. Every (method seed i, E2E seed j) pair of "
+             "evaluated networks is one such draw: its collision-rate gap in the unseen rooms over the same seeded "
+             "episodes, with the paired 95 % t interval over those episodes (the evaluation's noise, not the "
+             "training's). A pair reaches the paper when its gap does: "
+             + "; ".join(f"{method_name(m)}: {targets[m]['text']}" for m in methods if targets[m]) + ".", ""]
+    header = ["condition"]
+    for m in methods:
+        header += [f"{method_name(m)} pairs", "reach (gap)", "reach (whole interval)", "gaps (pp)"]
+    rows = []
+    for c, doc in lots:
+        row = [c.short]
+        for m in methods:
+            x = doc["methods"].get(m)
+            if x is None:
+                row += ["-"] * 4
+                continue
+            n, gaps = len(x["pairs"]), [p["gap"] for p in x["pairs"]]
+            row += [str(n), _share(x["share"], n), _share(x["interval_share"], n), f"{min(gaps):.1f} .. {max(gaps):.1f}"]
+        rows.append(row)
+    if ref:
+        row = [next(c.short for c in conds if c.reference) + ", one network per method"]
+        for m in methods:
+            x = ref.get(claim_of.get(m, ""))
+            if x is None:
+                row += ["-"] * 4
+                continue
+            point, whole = reaches(targets[m], x["value"], *x["ci95"])
+            row += ["1", _share(None if point is None else float(point), 1),
+                    _share(None if whole is None else float(whole), 1), f"{x['value']:.1f} {format_ci(x['ci95'])}"]
+        rows.append(row)
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+              *["| " + " | ".join(r) + " |" for r in rows], ""]
+    if ref:
+        lines += ["The authors' networks' gaps, for comparison: " + "; ".join(
+            f"E2E - {method_name(m)} = {ref[claim_of[m]]['value']:.1f} pp {format_ci(ref[claim_of[m]]['ci95'])}"
+            for m in methods if claim_of.get(m) in ref) + " (paired over the episodes of "
+            + ", ".join(_where(c.folder, root) for c in conds if c.reference) + ").", ""]
+    lines += ["![seed lottery](seed_lottery.png)", "", _lottery_caption(lots), "",
+              "Every pair, E2E - method in the unseen rooms (pp) with its 95 % interval over the episodes:", "",
+              "| condition | method seed | E2E seed | " + " | ".join(f"E2E - {method_name(m)}" for m in methods) + " |",
+              "|---|---|---|" + "---|" * len(methods)]
+    for c, doc in lots:
+        keys = sorted({(p["seed"], p["e2e_seed"]) for m in methods if m in doc["methods"]
+                       for p in doc["methods"][m]["pairs"]})
+        for i, j in keys:
+            cells = []
+            for m in methods:
+                p = next((p for p in (doc["methods"].get(m) or {}).get("pairs", [])
+                          if (p["seed"], p["e2e_seed"]) == (i, j)), None)
+                cells.append("-" if p is None else f"{p['gap']:.1f} {format_ci(p['ci95'])}")
+            lines.append(f"| {c.short} | {i} | {j} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _lottery_methods(lots: list[tuple[Condition, dict[str, Any]]]) -> list[str]:
+    """Every method with pairs in some condition, in order of first appearance."""
+    return list(dict.fromkeys(m for _, doc in lots for m in doc["methods"]))
+
+
+def _share(share: float | None, n: int) -> str:
+    return "-" if share is None else f"{round(share * n)} ({100 * share:.0f} %)"
+
+
+def _lottery_caption(lots: list[tuple[Condition, dict[str, Any]]]) -> str:
+    episodes = "; ".join(f"{c.short}: {doc['episodes']:,} episodes per network in {len(doc['unseen'])} unseen rooms"
+                         for c, doc in lots)
+    return ("Seed lottery. Each dot is one pair of trained networks (method seed i, E2E seed j) of a condition: "
+            "E2E's collision rate minus the method's in the unseen rooms, in percentage points, over the same "
+            f"paired evaluation episodes ({episodes}); the bar is its paired 95 % t interval over those episodes. "
+            "Dashed red: the paper's value (ToL: its Table 1 gain; FT: the +-"
+            f"{EQUIVALENCE_MARGIN:.0f} pp band of 'about as safe', shaded). Green: the authors' released networks "
+            "with their interval.")
+
+
+def _lottery_figure(root: Path, conds: list[Condition]) -> None:
+    lots = _lotteries(conds)
+    if not lots:
+        return
+    ref = _reference_claims(conds)
+    methods = _lottery_methods(lots)
+    claim_of = COLLISION_CLAIM
+    fig, axes = plt.subplots(1, len(methods), figsize=(5.6 * len(methods), 1.0 * len(lots) + 2.4), sharey=True,
+                             squeeze=False)
+    n_pairs = [max(len(x["pairs"]) for x in doc["methods"].values()) for _, doc in lots]
+    titles = [f"{c.short.strip('`')}\n{n} pair{'s' if n > 1 else ''}" for (c, _), n in zip(lots, n_pairs, strict=True)]
+    for ax, m in zip(axes[0], methods, strict=True):
+        for y, (_, doc) in enumerate(lots):
+            x = doc["methods"].get(m)
+            if x is None:
+                continue
+            pairs = x["pairs"]
+            offsets = np.linspace(-0.3, 0.3, len(pairs)) if len(pairs) > 1 else np.zeros(1)
+            for dy, p in zip(offsets, pairs, strict=True):
+                color = "#1f77b4" if p["reaches"] else "0.35"
+                ax.errorbar([p["gap"]], [y + dy], xerr=[[p["gap"] - p["ci95"][0]], [p["ci95"][1] - p["gap"]]],
+                            fmt="o", ms=3.5, color=color, lw=0.8, capsize=1.5)
+        target = next(doc["methods"][m]["target"] for _, doc in lots if m in doc["methods"])
+        if target and target["kind"] == "at least":
+            ax.axvline(target["value"], color="#d62728", ls="--", lw=1.2,
+                       label=f"the paper: {target['value']:.1f} pp")
+        elif target:
+            ax.axvspan(-target["value"], target["value"], color="#d62728", alpha=0.08, lw=0)
+            for v in (-target["value"], target["value"]):
+                ax.axvline(v, color="#d62728", ls="--", lw=1.0)
+            ax.plot([], [], color="#d62728", ls="--", label=f"the paper's margin: ±{target['value']:.0f} pp")
+        r = ref.get(claim_of.get(m, ""))
+        if r is not None:
+            ax.axvspan(r["ci95"][0], r["ci95"][1], color="#2ca02c", alpha=0.25, lw=0)
+            ax.axvline(r["value"], color="#2ca02c", lw=1.5, label=f"the authors' networks: {r['value']:.1f} pp")
+        ax.axvline(0, color="0.6", lw=0.6)
+        ax.set_xlabel(f"E2E - {method_name(m)} collision rate in the unseen rooms (pp)")
+        ax.set_title(f"{method_name(m)} seed i vs E2E seed j: every pair")
+        ax.set_yticks(range(len(titles)), titles, fontsize=9)
+        ax.set_ylim(len(titles) - 0.5, -0.5)
+        ax.grid(axis="x", lw=0.3, alpha=0.5)
+        ax.errorbar([], [], xerr=[], fmt="o", ms=3.5, color="#1f77b4", lw=0.8, label="a pair that reaches the paper")
+        ax.errorbar([], [], xerr=[], fmt="o", ms=3.5, color="0.35", lw=0.8, label="a pair that does not")
+    axes[0][0].set_ylabel("condition (one dot per pair of networks)")
+    handles, labels = [], []
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False, bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    save_figure(fig, root, "seed_lottery")
+
+
+# -- the claims figure ---------------------------------------------------------------------
+
+
+def _figure(root: Path, conds: list[Condition], found: dict[Condition, dict | None]) -> None:
     """One panel per numeric claim: each condition's effect with its interval, the paper's value dashed."""
-    t2 = {m: TABLE2[m]["mean"][0] for m in ("tol", "ft", "e2e")}
+    gaps = paper_order_gaps()
+
+    def paper_effect(cid: str) -> float | None:
+        return next((c[cid].get("paper_effect") for c in found.values() if c and cid in c
+                     and c[cid].get("paper_effect") is not None), None)
+
     panels = [("C0", "E2E steps to 80 % (M)", E2E_STEPS_TO_HIGH_SUCCESS / 1e6, None),
-              ("C2", "E2E - ToL collisions (pp)", sum(TABLE1["tol"][r] for r in UNSEEN) / len(UNSEEN), None),
-              ("C3", "E2E - FT collisions (pp)", sum(TABLE1["ft"][r] for r in UNSEEN) / len(UNSEEN), None),
-              ("C4", "FT - ToL violations (pp)", t2["ft"] - t2["tol"], 0),
-              ("C4", "E2E - FT violations (pp)", t2["e2e"] - t2["ft"], 1)]
-    titles = [c.title for c in CONDITIONS]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.5 * len(titles) + 1.6), sharey=True)
+              ("C2", "E2E - ToL collisions (pp)", paper_effect("C2"), None),
+              ("C3", "E2E - FT collisions (pp)", paper_effect("C3"), None),
+              ("C4", "FT - ToL violations (pp)", gaps[0], 0),
+              ("C4", "E2E - FT violations (pp)", gaps[1], 1)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.5 * len(conds) + 1.6), sharey=True)
     for ax, (cid, label, paper, part) in zip(axes, panels, strict=True):
-        for y, t in enumerate(titles):
-            claim = (found[t] or {}).get(cid)
+        for y, c in enumerate(conds):
+            claim = (found[c] or {}).get(cid)
             if claim is None:
                 continue
             ci = claim["ci95"][part] if part is not None else claim["ci95"]
@@ -207,15 +470,17 @@ def _figure(root: Path, found: dict[str, dict | None]) -> None:
                 ax.plot([value], [y], "o", mfc="none", color="k")
                 continue
             ax.errorbar([value], [y], xerr=[[value - ci[0]], [ci[1] - value]], fmt="o", color="k", capsize=3)
-        ax.axvline(paper, color="#d62728", ls="--", lw=1, label="the paper")
+        if paper is not None:
+            ax.axvline(paper, color="#d62728", ls="--", lw=1, label="the paper")
         if cid in ("C2", "C3", "C4"):
             ax.axvline(0, color="0.6", lw=0.6)
         ax.set_xlabel(label, fontsize=8)
-        ax.set_yticks(range(len(titles)), titles, fontsize=8)
-        ax.invert_yaxis()
+        ax.set_yticks(range(len(conds)), [c.short.strip("`") for c in conds], fontsize=8)
+        ax.set_ylim(len(conds) - 0.5, -0.5)
     axes[0].legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     save_figure(fig, root, "summary")
+    _lottery_figure(root, conds)
 
 
 def _value(claim: dict[str, Any], part: int | None) -> float | None:

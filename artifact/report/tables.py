@@ -11,15 +11,24 @@ import numpy as np
 
 from safenav_recipes.atomic import write_text
 
-from ..paper_numbers import METHOD_NAMES, TABLE1, TABLE2
+from ..paper_numbers import TABLE2, method_name, paper_table1, paper_table2
 from .data import FolderResults
 
-PROPERTIES = ("Theta0", "Theta1", "Theta2", "Theta3", "Theta4")
 
-TABLE1_CAPTION = ("Table 1: collision-rate gain over E2E in percentage points (pp): E2E's collision rate minus "
-                  "the method's, averaged over the N training seeds; positive = fewer collisions than E2E. "
-                  "The paper's value in brackets. \"Tot avg gain\" averages all six rooms, finalEnv included, "
-                  "as the paper's table does; the claims use the five unseen rooms only.")
+def table1_caption(res: FolderResults) -> str:
+    n = len(res.profile["train_seeds"])
+    seeds = f"averaged over the {n} training seeds" if n > 1 else "for the one training seed of each method"
+    seen = [r for r in res.rooms if r not in res.unseen]
+    methods = [m for m in [*res.methods, *res.reference] if m != "e2e"]
+    dash = any(paper_table1(m, r) is None for m in methods for r in [*res.rooms, "average"])
+    return ("Table 1: collision-rate gain over E2E in percentage points (pp): E2E's collision rate minus the "
+            f"method's, {seeds}; positive = fewer collisions than E2E. The paper's value in brackets"
+            + (" (\"-\": the paper has none)" if dash else "")
+            + f". \"Tot avg gain\" averages all {len(res.rooms)} rooms"
+            + (f", {', '.join(seen)} included," if seen else "")
+            + f" as the paper's table does; the claims use the {len(res.unseen)} unseen rooms only.")
+
+
 TABLE2_CAPTION = ("Table 2: violation rate (%), mean ± standard deviation over the best models x training seeds "
                   "(n networks per cell): the statistical estimate over the property's input box (the paper's "
                   "measure, with the paper's ProVe value beside it), the rate over states the robot can meet in "
@@ -42,30 +51,40 @@ def write_table(folder: Path, name: str, header: list[str], rows: list[list[str]
     write_text(folder / f"{name}.tex", "\n".join(tex) + "\n")
 
 
+def _paper(value: float | None, spec: str = ".1f") -> str:
+    """The paper's number, or "-" where the paper has none (a method, room or property of its own)."""
+    return "-" if value is None else format(value, spec)
+
+
+def paper_order(methods: list[str]) -> list[str]:
+    """`methods` in the paper's Table 2 order (ToL, E2E, FT), any other method after them in its own order."""
+    return [m for m in TABLE2 if m in methods] + [m for m in methods if m not in TABLE2]
+
+
 def table1(res: FolderResults) -> dict[str, dict[str, float]]:
     """Gain in pp per method (not E2E) and room, plus "average" over all rooms; writes the table."""
     gains: dict[str, dict[str, float]] = {}
     rows = []
+
+    def row(label: str, m: str, g: dict[str, float]) -> list[str]:
+        return ([label] + [f"{g[r]:.1f} ({_paper(paper_table1(m, r))})" for r in res.rooms]
+                + [f"{g['average']:.1f} ({_paper(paper_table1(m, 'average'))})"])
+
     for m in [m for m in res.methods if m != "e2e"]:
         g = {r: float(100 * (res.per_seed("collision_rate", "e2e", r).mean()
                             - res.per_seed("collision_rate", m, r).mean())) for r in res.rooms}
         g["average"] = float(np.mean([g[r] for r in res.rooms]))
         gains[m] = g
-        rows.append([METHOD_NAMES[m]] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})" for r in res.rooms]
-                    + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
+        rows.append(row(method_name(m), m, g))
     ref = res.reference
-    for m in [m for m in ("tol", "ft") if ref]:  # the authors' released networks: one network per method
+    for m in [m for m in ref if m != "e2e" and "e2e" in ref]:  # the authors' released networks: one each
         g = {r: 100 * (ref["e2e"]["evals"][r]["collision_rate"] - ref[m]["evals"][r]["collision_rate"])
              for r in res.rooms}
         g["average"] = float(np.mean([g[r] for r in res.rooms]))
         gains[f"authors-{m}"] = g
-        rows.append([f"{METHOD_NAMES[m]}, the authors' network"] + [f"{g[r]:.1f} ({TABLE1[m][r]:.1f})"
-                                                                    for r in res.rooms]
-                    + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
-    n = len(res.profile["train_seeds"])
-    seeds = f"averaged over the {n} training seeds" if n > 1 else "for the one training seed of each method"
+        rows.append(row(f"{method_name(m)}, the authors' network", m, g))
     write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
-                TABLE1_CAPTION.replace("averaged over the N training seeds", seeds))
+                table1_caption(res))
     return gains
 
 
@@ -88,41 +107,50 @@ def _mean_or_none(values: list[float | None]) -> float | None:
 def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
     """Violation rate (%) per method and property over the best models x seeds; writes the table."""
     t2: dict[str, dict[str, Any]] = {}
+    props = res.properties
     for m in res.methods:
         t2[m] = {}
-        for p in PROPERTIES:
+        for p in props:
             rows = [r for run in res.runs(m) for r in res.verify[run] if r["property"] == p]
             est = 100 * np.array([r["estimate"] for r in rows])
             t2[m][p] = {"mean": float(est.mean()), "std": float(est.std(ddof=1)) if len(est) > 1 else 0.0,
                         "n": len(est), **_realizable_cell(rows)}
-        t2[m]["mean"] = {"mean": float(np.mean([t2[m][p]["mean"] for p in PROPERTIES])),
-                         "realizable": _mean_or_none([t2[m][p]["realizable"] for p in PROPERTIES]),
-                         "certified": _mean_or_none([t2[m][p]["certified"] for p in PROPERTIES])}
-    shown = [m for m in ("tol", "e2e", "ft") if m in res.methods]
+        t2[m]["mean"] = {"mean": float(np.mean([t2[m][p]["mean"] for p in props])),
+                         "realizable": _mean_or_none([t2[m][p]["realizable"] for p in props]),
+                         "certified": _mean_or_none([t2[m][p]["certified"] for p in props])}
+    shown = paper_order(res.methods)
 
     def fmt(x: float | None, spec: str) -> str:
         return "-" if x is None else format(x, spec)
 
+    def paper(m: str, p: str) -> str:
+        v = paper_table2(m, p)
+        return "-" if v is None else f"{v[0]:.1f} ± {v[1]:.1f}"
+
+    def paper_mean(m: str) -> str:
+        v = paper_table2(m, "mean")
+        return "-" if v is None else f"{v[0]:.2f}"
+
     rows = []
-    for p in PROPERTIES:
+    for p in props:
         for m in shown:
             c = t2[m][p]
             real = "-" if c["realizable"] is None else f"{c['realizable']:.2f} ± {c['realizable_std']:.2f}"
-            rows.append([p, METHOD_NAMES[m], f"{c['mean']:.2f} ± {c['std']:.2f}",
-                         f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}", real, fmt(c["certified"], ".1f")])
+            rows.append([p, method_name(m), f"{c['mean']:.2f} ± {c['std']:.2f}", paper(m, p), real,
+                         fmt(c["certified"], ".1f")])
     for m in shown:
         c = t2[m]["mean"]
-        rows.append(["Mean", METHOD_NAMES[m], f"{c['mean']:.2f}", f"{TABLE2[m]['mean'][0]:.2f}",
-                     fmt(c["realizable"], ".2f"), fmt(c["certified"], ".1f")])
-    for m in [m for m in ("tol", "e2e", "ft") if res.reference]:  # one network each: no spread to show
+        rows.append(["Mean", method_name(m), f"{c['mean']:.2f}", paper_mean(m), fmt(c["realizable"], ".2f"),
+                     fmt(c["certified"], ".1f")])
+    for m in paper_order(list(res.reference)):  # one network each: no spread to show
         ref = {r["property"]: r for r in res.reference[m]["verify"]}
-        t2[f"authors-{m}"] = {p: {"mean": 100 * ref[p]["estimate"], **_realizable_cell([ref[p]])} for p in PROPERTIES}
-        for p in PROPERTIES:
+        t2[f"authors-{m}"] = {p: {"mean": 100 * ref[p]["estimate"], **_realizable_cell([ref[p]])}
+                              for p in props if p in ref}
+        for p in [p for p in props if p in ref]:
             c = t2[f"authors-{m}"][p]
-            rows.append([p, f"{METHOD_NAMES[m]}, the authors' network", f"{c['mean']:.2f}",
-                         f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}", fmt(c["realizable"], ".2f"),
-                         fmt(c["certified"], ".1f")])
-    n = t2[shown[0]][PROPERTIES[0]]["n"] if shown else 0
+            rows.append([p, f"{method_name(m)}, the authors' network", f"{c['mean']:.2f}", paper(m, p),
+                         fmt(c["realizable"], ".2f"), fmt(c["certified"], ".1f")])
+    n = t2[shown[0]][props[0]]["n"] if shown and props else 0
     write_table(res.out / "tables", "table2_violation_rate",
                 ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
                 rows, TABLE2_CAPTION.replace("(n networks per cell)", f"({n} networks per cell)"))
@@ -147,8 +175,9 @@ READING_NAMES = {("meaning", "box"): "by meaning, box", ("meaning", "flags"): "b
                  ("literal", "box"): "literal indices, box", ("literal", "flags"): "literal indices, 0/1 flags"}
 
 
-def readings_present(out: Path) -> bool:
-    return all((Path(out) / "verify" / f"authors-{m}-readings.json").exists() for m in ("e2e", "tol", "ft"))
+def readings_present(out: Path, methods: list[str]) -> bool:
+    """Whether every one of the authors' networks `methods` was verified under both readings."""
+    return bool(methods) and all((Path(out) / "verify" / f"authors-{m}-readings.json").exists() for m in methods)
 
 
 def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -163,12 +192,14 @@ def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[s
     rates: dict[str, dict[tuple[str, str], dict[str, float]]] = {}
     strict: dict[str, float] = {}
     compiled: list[dict[str, Any]] = []
-    for m in ("tol", "e2e", "ft"):
+    methods = paper_order(list(res.reference))
+    props = res.properties
+    for m in methods:
         data = json.loads((res.out / "verify" / f"authors-{m}-readings.json").read_text())
         compiled = data["literal"]
         literal_name = compiled[0]["name"]
         r = {key: {} for key in READINGS}
-        r[("meaning", "box")] = {p: t2[f"authors-{m}"][p]["mean"] for p in PROPERTIES}
+        r[("meaning", "box")] = {p: t2[f"authors-{m}"][p]["mean"] for p in props if p in t2[f"authors-{m}"]}
         for row in data["rows"]:
             if row["comparison"] == "min":
                 strict[m] = 100 * row["estimate"]
@@ -182,25 +213,32 @@ def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[s
         v = rates[m][key].get(p)
         return "-" if v is None else f"{v:.2f}"
 
+    def paper(m: str, p: str) -> str:
+        v = paper_table2(m, p)
+        return "-" if v is None else f"{v[0]:.1f} ± {v[1]:.1f}" if v[1] is not None else f"{v[0]:.2f}"
+
     rows = []
-    for m in ("tol", "e2e", "ft"):
-        for p in PROPERTIES:
-            rows.append([p, f"{METHOD_NAMES[m]}, the authors' network", f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}",
+    for m in methods:
+        for p in props:
+            rows.append([p, f"{method_name(m)}, the authors' network", paper(m, p),
                          *(cell(m, key, p) for key in READINGS)])
-        means = [f"{np.mean([rates[m][key][p] for p in PROPERTIES]):.2f}" if key[0] == "meaning" else "-"
+        means = [f"{np.mean([rates[m][key][p] for p in props]):.2f}" if key[0] == "meaning" else "-"
                  for key in READINGS]
-        rows.append(["Mean", f"{METHOD_NAMES[m]}, the authors' network", f"{TABLE2[m]['mean'][0]:.2f}", *means])
+        rows.append(["Mean", f"{method_name(m)}, the authors' network", paper(m, "mean"), *means])
     write_table(res.out / "tables", "table2_readings",
                 ["Property", "Network", "Paper (ProVe)", *(READING_NAMES[k].capitalize() for k in READINGS)],
                 rows, READINGS_CAPTION)
-    near = {}
-    for key in READINGS:
-        near[key] = {m: abs(rates[m][key]["Theta0"] - TABLE2[m]["Theta0"][0]) <= NEAR_SDS * TABLE2[m]["Theta0"][1]
-                     for m in rates}
-    near_meaning_all = {key: sum(abs(rates[m][key][p] - TABLE2[m][p][0]) <= NEAR_SDS * TABLE2[m][p][1]
-                                 for m in rates for p in PROPERTIES) for key in READINGS if key[0] == "meaning"}
+
+    def near_paper(m: str, key: tuple[str, str], p: str) -> bool:
+        v = paper_table2(m, p)
+        return v is not None and p in rates[m][key] and abs(rates[m][key][p] - v[0]) <= NEAR_SDS * v[1]
+
+    near = {key: {m: near_paper(m, key, "Theta0") for m in rates} for key in READINGS}
+    # Cells the paper has a value for: methods x properties of both.
+    cells = [(m, p) for m in rates for p in props if paper_table2(m, p) is not None]
+    near_meaning_all = {key: sum(near_paper(m, key, p) for m, p in cells) for key in READINGS if key[0] == "meaning"}
     return {"rates": rates, "strict": strict, "compiled": compiled, "literal_name": literal_name, "near": near,
-            "near_meaning_all": near_meaning_all}
+            "near_meaning_all": near_meaning_all, "cells": len(cells), "methods": methods}
 
 
 def readings_layouts() -> dict[str, Any]:
