@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -417,3 +418,100 @@ def test_reproduce_all_fails_when_the_outputs_differ_from_the_reference(tiny, tm
                           str(tmp_path / "none")], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         f"error: reference {tmp_path / 'none'}: no such folder"]
+
+
+# -- the statistical verdict ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def normalised(tmp_path_factory):
+    """results/paper-normalised without its weights and figures (the statistical verdict reads neither)."""
+    out = tmp_path_factory.mktemp("stat") / "reference"
+    shutil.copytree(ROOT / "results" / "paper-normalised", out, ignore=shutil.ignore_patterns("*.pt", "figures"))
+    return out
+
+
+def _shift_collisions(folder: Path, method: str, by: float) -> None:
+    """Add `by` to the method's collision rate in every unseen room of every seed's evaluation, and
+    rewrite the folder's report, as a rerun whose trainings went elsewhere would have it."""
+    from safenav_artifact.report import write_report
+
+    profile = json.loads((folder / "manifest.json").read_text())["profile"]
+    for s in profile["train_seeds"]:
+        path = folder / "eval" / f"{method}-s{s}" / "summary.json"
+        doc = json.loads(path.read_text())
+        for row in doc["summary"]:
+            if row["room"] != "finalEnv":
+                row["collision_rate"] += by
+        path.write_text(json.dumps(doc))
+    write_report(folder, profile)
+
+
+def _tol_seed_spread(folder: Path) -> float:
+    """ToL's standard deviation over training seeds of its unseen-room collision rate (pp)."""
+    from safenav_artifact.report.data import load_folder
+
+    res = load_folder(folder, json.loads((folder / "manifest.json").read_text())["profile"])
+    return float(np.std(100 * res.unseen_mean("collision_rate", "tol"), ddof=1))
+
+
+def test_a_candidate_whose_tol_effect_moved_beyond_the_seed_spread_is_not_reproduced(normalised, tmp_path):
+    spread = _tol_seed_spread(normalised)
+    cand = _copy(normalised, tmp_path / "cand")
+    _shift_collisions(cand, "tol", 6 * spread / 100)  # ToL collides 6 seed standard deviations more
+    r = _artifact("compare", normalised, cand)
+    assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-2000:]
+    verdict = r.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("verdict: NOT REPRODUCED: ") and "claims beyond the spread over training seeds" in verdict
+    c2 = re.search(r"C2 \(E2E - ToL \(pp\): (-?\d+\.\d+) \(reference\) vs (-?\d+\.\d+) \(candidate\)", verdict)
+    assert c2, verdict
+    assert float(c2.group(2)) == pytest.approx(float(c2.group(1)) - 6 * spread, abs=0.02)
+    assert "C0 (" not in verdict and "C3 (" not in verdict  # E2E and FT did not move
+    assert "FAIL  C2:" in r.stdout and "pass  C3:" in r.stdout
+    # The cells are tested the same way; the worst is named with both values.
+    assert re.search(r"largest \|t\|: Table 1, ToL, envTest\d", r.stdout)
+    doc = json.loads(_artifact("compare", normalised, cand, "--json").stdout)
+    assert doc["reproduced"] is False and doc["statistical"]["failing"] == ["C2"]
+    assert doc["statistical"]["level"] == 0.05
+
+
+def test_a_candidate_within_the_seed_spread_is_reproduced_statistically(normalised, tmp_path):
+    spread = _tol_seed_spread(normalised)
+    cand = _copy(normalised, tmp_path / "cand")
+    # Small enough to keep C2's verdict: its interval's upper end lies 3.7 pp above the paper's 10.8.
+    _shift_collisions(cand, "tol", 0.1 * spread / 100)
+    _shift_collisions(cand, "e2e", -0.1 * spread / 100)
+    r = _artifact("compare", normalised, cand)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    verdict = r.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("verdict: REPRODUCED STATISTICALLY: ") and "evaluation 6" in verdict
+    assert "has the reference's verdict" in verdict
+    assert "FAIL" not in r.stdout and "pass  C2:" in r.stdout
+    # --exact asks for the files themselves.
+    assert _artifact("compare", normalised, cand, "--exact").returncode == 1
+
+
+def test_one_training_seed_per_method_cannot_be_reproduced_statistically(tmp_path):
+    # The committed authors folder (one seed per method), its E2E run's training curve 5 points lower.
+    import csv
+
+    from safenav_artifact.statistical import compare_statistically
+
+    ref = _copy(ROOT / "results" / "authors", tmp_path / "ref")
+    cand = _copy(ref, tmp_path / "cand")
+    profile = json.loads((ref / "manifest.json").read_text())["profile"]
+    path = cand / "runs" / "e2e-s0" / "metrics.csv"
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        if row["rolling_success"] not in ("", "nan"):
+            row["rolling_success"] = str(float(row["rolling_success"]) - 0.05)
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    verdict = compare_statistically(ref, cand, profile, profile)
+    checks = {c.name: c for c in verdict.claims}
+    assert not verdict.ok and "C1" in verdict.failing
+    assert "one training seed per method" in checks["C1"].note
+    assert checks["C2"].passed and checks["C2"].note == "the same values in both folders"

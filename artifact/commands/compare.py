@@ -7,17 +7,42 @@ tolerance), or different, with the file, row or key, column and both values.
 Figures are compared by bytes and reported, they do not fail the comparison.
 Not compared: steps/ and manifest.json (times, machine, code version).
 
-Same seeds give the same bits on the same CPU type. Where the folders were made
-on different CPU types (each manifest records its CPU's model and vector
-features), or the reference records none, floats round differently: the run is
-REPRODUCED IN ITS TABLES when every table matches, its differing weights and
-episodes listed. --exact asks for every file on any CPU.
+The verdict, the first that applies:
 
-Exit codes: 0 reproduced (every file matches, or on another CPU type every
-table), 1 a table differs beyond the tolerance or a file is missing (on the
-reference's CPU type, or with --exact: any weight, episode or number), 2 bad
-input (a folder that is missing or is not a results folder of `artifact
-reproduce-all`, or folders of two profiles).
+  REPRODUCED (exit 0): every weight, training, episode, evaluation,
+  verification and table file matches (byte-identical, or equal once paths and
+  times are left out, numbers within the tolerance).
+
+  REPRODUCED IN ITS TABLES (exit 0): the folders were made on different CPU
+  types (each manifest records its CPU's model and vector features; a
+  reference that records none counts as another), where floats round
+  differently, and every table matches; the differing weights and episodes
+  are listed.
+
+  REPRODUCED STATISTICALLY (exit 0): on another CPU type (or one the
+  reference does not record) the tables differ too, as they do once
+  trainings diverge, no file is missing, and every claim passes: the difference
+  between the two folders' effects (C0..C5 of the trained runs, C2 and C3 of
+  the authors' networks) is tested against the spread over training seeds
+  with Welch's t test over the per-seed values of both folders (each method
+  with its own variance, Welch-Satterthwaite degrees of freedom; the same
+  method as the claims' intervals), two-sided, at a family-wise level of 5 %
+  (Bonferroni: each of the k tests at 0.05 / k), and the claim's verdict is
+  the reference's. Networks compared over episodes (the authors' networks, or
+  one training seed per method) are tested over the per-episode differences;
+  a claim with no spread over seeds to test (one training seed per method)
+  fails. Table 1's gains and Table 2's rates get the same test, printed as
+  standardised differences t with the largest named; cells beyond 0.05 / the
+  number of cells are listed in the verdict but do not decide it.
+
+  NOT REPRODUCED (exit 1): a file is missing; a claim fails the test or
+  changes its verdict (named, with both values); the tables differ although
+  the files they are computed from match (another report); on the
+  reference's CPU type (where the same seeds give the same bits) anything
+  differs; or, with --exact, any weight, episode or number differs.
+
+Exit code 2: bad input (a folder that is missing or is not a results folder
+of `artifact reproduce-all`, or folders of two profiles).
 """
 
 from __future__ import annotations
@@ -37,8 +62,8 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--atol", type=float, default=1e-12, help="absolute tolerance for numbers (default: 1e-12)")
     p.add_argument("--all", action="store_true", help="list every file that is not byte-identical")
     p.add_argument("--exact", action="store_true",
-                   help="reproduced only when every file matches, also on another CPU type (default: there, "
-                        "matching tables suffice)")
+                   help="reproduced only when every file matches, on any CPU type (default: matching tables on "
+                        "another CPU type, or the statistical verdict, suffice)")
     p.add_argument("--json", action="store_true", help="print the whole comparison as JSON")
     p.set_defaults(func=run)
 

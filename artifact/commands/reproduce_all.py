@@ -11,8 +11,10 @@ At the end the outputs are compared with the reference (default results/<profile
 when present) as `artifact compare` does: weights, episodes, verification results
 and tables, each byte-identical, equal within the tolerance, or different. The
 exit code is 1 when something differs beyond the tolerance; on another CPU type
-than the reference's, where floats round differently, when a table does (--exact:
-anything). To refresh the committed results, pass --out results/<profile>.
+than the reference's, where floats round differently, only when a table does and
+a claim's effect then moves beyond the spread over training seeds or changes its
+verdict (the statistical verdict, `artifact compare --help`; --exact: anything).
+To refresh the committed results, pass --out results/<profile>.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--no-compare", action="store_true", help="do not compare the outputs with a reference")
     p.add_argument("--exact", action="store_true",
                    help="reproduced only when every file matches the reference, also on another CPU type "
-                        "(default: there, matching tables suffice; see `artifact compare --help`)")
+                        "(default: there, matching tables or the statistical verdict suffice; see "
+                        "`artifact compare --help`)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local processes, or Ray tasks for training/evaluation/verification (RAY_ADDRESS)")
     p.add_argument("--dry-run", action="store_true", help="list the steps that would run, run nothing")

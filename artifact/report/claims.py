@@ -89,6 +89,8 @@ class Samples:
     """Each part's (low, high) -> the verdict (scalars or arrays)."""
     over: str = "seeds"
     """"seeds" (training seeds) or "episodes" (one network per method, paired episodes)."""
+    labels: tuple[str, ...] = ()
+    """What each part measures, with its unit (C2: "E2E - ToL (pp)")."""
 
     def intervals(self) -> list[Any]:
         return [contrast([self.groups[k] for k in part], list(part.values())) for part in self.parts]
@@ -132,7 +134,8 @@ def steps_samples(res: FolderResults) -> Samples | None:
     if not np.isfinite(steps).all():
         return None
     low, high = E2E_STEPS_TO_HIGH_SUCCESS / STEPS_FACTOR / 1e6, E2E_STEPS_TO_HIGH_SUCCESS * STEPS_FACTOR / 1e6
-    return Samples({"e2e": steps}, ({"e2e": 1.0},), lambda iv: within(np.maximum(iv[0][0], 0.0), iv[0][1], low, high))
+    return Samples({"e2e": steps}, ({"e2e": 1.0},), lambda iv: within(np.maximum(iv[0][0], 0.0), iv[0][1], low, high),
+                   labels=(f"E2E steps to {100 * E2E_TRAINING_SUCCESS:.0f} % (M)",))
 
 
 def success_samples(res: FolderResults) -> Samples:
@@ -140,7 +143,8 @@ def success_samples(res: FolderResults) -> Samples:
     final = np.array([np.nanmax(res.curves[run]["rolling_success"][-max(1, len(res.curves[run]["step"]) // 10):])
                       for run in res.runs("e2e")])
     return Samples({"e2e": 100 * final}, ({"e2e": 1.0},),
-                   lambda iv: above(iv[0][0], np.minimum(iv[0][1], 100.0), 100 * E2E_TRAINING_SUCCESS))
+                   lambda iv: above(iv[0][0], np.minimum(iv[0][1], 100.0), 100 * E2E_TRAINING_SUCCESS),
+                   labels=("E2E training success (%)",))
 
 
 def collision_samples(res: FolderResults, method: str) -> Samples:
@@ -155,13 +159,14 @@ def collision_samples(res: FolderResults, method: str) -> Samples:
     else:
         m = EQUIVALENCE_MARGIN
         decide = lambda iv: within(iv[0][0], iv[0][1], -m, m)  # noqa: E731
+    label = (f"E2E - {method_name(method)} (pp)",)
     if len(res.profile["train_seeds"]) < 2:
         e2e, other = (np.concatenate([episode_collisions(res.out, run, res.unseen) for run in res.runs(x)])
                       for x in ("e2e", method))
-        return Samples({"episodes": 100 * (e2e - other)}, ({"episodes": 1.0},), decide, over="episodes")
+        return Samples({"episodes": 100 * (e2e - other)}, ({"episodes": 1.0},), decide, over="episodes", labels=label)
     return Samples({"e2e": 100 * res.unseen_mean("collision_rate", "e2e"),
                     method: 100 * res.unseen_mean("collision_rate", method)},
-                   ({"e2e": 1.0, method: -1.0},), decide)
+                   ({"e2e": 1.0, method: -1.0},), decide, labels=label)
 
 
 def order_samples(res: FolderResults, over: str) -> Samples | None:
@@ -177,8 +182,10 @@ def order_samples(res: FolderResults, over: str) -> Samples | None:
         if not rows or not all(r.get("realizable") and r["realizable"].get("rate") is not None for r in rows):
             return None
     gaps = paper_order_gaps()
+    where = "box" if over == "estimate" else "realizable"
     return Samples({m: rate(m) for m in ORDER}, ({"ft": 1.0, "tol": -1.0}, {"e2e": 1.0, "ft": -1.0}),
-                   lambda iv: _both([directional(iv[0][0], iv[0][1], gaps[0]), directional(iv[1][0], iv[1][1], gaps[1])]))
+                   lambda iv: _both([directional(iv[0][0], iv[0][1], gaps[0]), directional(iv[1][0], iv[1][1], gaps[1])]),
+                   labels=(f"FT - ToL violations, {where} (pp)", f"E2E - FT violations, {where} (pp)"))
 
 
 def claim_samples(res: FolderResults) -> dict[str, Samples | None]:
@@ -213,9 +220,10 @@ def not_measured(methods: list[str]) -> list[dict[str, str]]:
 # -- the claims -------------------------------------------------------------------------
 
 
-def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
-    """C0..C5 for the methods this folder holds."""
-    samples = claim_samples(res)
+def measure_claims(res: FolderResults, settle: bool = True, samples: dict[str, Samples | None] | None = None
+                   ) -> list[dict[str, Any]]:
+    """C0..C5 for the methods this folder holds (`settle`: with the power statement of each open claim)."""
+    samples = claim_samples(res) if samples is None else samples
     claims = []
     if "C0" in samples:
         claims += [steps_claim(res, samples["C0"]), success_claim(res, samples["C1"])]
@@ -227,18 +235,18 @@ def measure_claims(res: FolderResults) -> list[dict[str, Any]]:
         if cid in samples:
             claims.append(_order_claim(samples[cid], "estimate" if cid == "C4" else "realizable"))
     n = len(res.profile["train_seeds"])
-    return [finalise(c, n, samples.get(c["id"]), res) for c in claims]
+    return [finalise(c, n, samples.get(c["id"]), settle) for c in claims]
 
 
-def finalise(claim: dict[str, Any], n_seeds: int, samples: Samples | None = None,
-             res: FolderResults | None = None) -> dict[str, Any]:
+def finalise(claim: dict[str, Any], n_seeds: int, samples: Samples | None = None, settle: bool = True
+             ) -> dict[str, Any]:
     """The claim as measured over `n_seeds` training seeds: its one-seed scope and what would settle it."""
     if n_seeds < 2 and claim["id"] not in ("C2", "C3"):
         # One run per method: no interval over training runs, so nothing to decide from.
         claim["verdict"] = INCONCLUSIVE
         claim["ci95"] = [[math.nan] * 2] * 2 if claim["id"] in ("C4", "C5") else [math.nan] * 2
         claim["note"] = "; ".join(filter(None, [ONE_SEED_NO_INTERVAL, claim["note"]]))
-    claim["settle"] = what_would_settle(claim, n_seeds, samples)
+    claim["settle"] = what_would_settle(claim, n_seeds, samples) if settle else ""
     return claim
 
 

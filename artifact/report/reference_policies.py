@@ -14,6 +14,7 @@ from typing import Any
 
 from safenav_recipes.atomic import write_json
 
+from ..paper_numbers import method_name
 from . import claims as rules
 from .data import episode_collisions
 
@@ -45,7 +46,7 @@ def reference_samples(out: Path, unseen: list[str], methods: list[str]) -> dict[
     decide = {"tol": lambda iv: rules.directional(iv[0][0], iv[0][1], 0.0 if paper is None else paper),
               "ft": lambda iv: rules.within(iv[0][0], iv[0][1], -m, m)}
     return {cid: rules.Samples({"episodes": 100 * (coll["e2e"] - coll[x])}, ({"episodes": 1.0},), decide[x],
-                               over="episodes")
+                               over="episodes", labels=(f"E2E - {method_name(x)} (pp)",))
             for cid, x in (("C2", "tol"), ("C3", "ft")) if {"e2e", x} <= set(methods)}
 
 
