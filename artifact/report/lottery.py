@@ -5,7 +5,8 @@ The paper compares one training run's networks per method at a time. With seeds,
 E2E - method over the unseen rooms, paired over the same seeded evaluation episodes, with the
 paired t interval over those episodes (the evaluation's noise, not the training's). The lottery
 counts how many pairs reach the paper's claim: ToL's gap at least the paper's Table 1 gain, FT's
-gap within the equivalence margin.
+gap within the equivalence margin; and how many come within the evaluation's noise of it (their
+episode interval reaches the gain, or meets the margin).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ LOTTERY_FILE = "seed_lottery.json"
 
 CAPTION = ("Seed lottery: every (method seed i, E2E seed j) pair of evaluated networks, its collision-rate gap "
            "E2E - method in the unseen rooms (pp) over the same N paired episodes, with the paired 95 % t "
-           "interval over those episodes. \"reaches\": ToL's gap at least the paper's gain; FT's gap within "
-           "+-M pp of E2E's (\"interval\": the whole interval does).")
+           "interval over those episodes. \"Reaches\": ToL's gap at least the paper's gain; FT's gap within "
+           "+-M pp of E2E's. \"Within noise\": the interval does (its upper end reaches the gain; it meets the "
+           "margin).")
 
 
 def target(method: str, unseen: list[str]) -> dict[str, Any] | None:
@@ -45,12 +47,12 @@ def target(method: str, unseen: list[str]) -> dict[str, Any] | None:
 
 
 def reaches(t: dict[str, Any] | None, gap: float, lo: float, hi: float) -> tuple[bool | None, bool | None]:
-    """(the gap reaches the target, the whole episode interval does); None where there is no target."""
+    """(the gap reaches the target, its episode interval does); None where there is no target."""
     if t is None:
         return None, None
     if t["kind"] == "at least":
-        return gap >= t["value"], lo >= t["value"]
-    return abs(gap) <= t["value"], -t["value"] <= lo and hi <= t["value"]
+        return gap >= t["value"], hi >= t["value"]
+    return abs(gap) <= t["value"], lo <= t["value"] and hi >= -t["value"]
 
 
 def seed_lottery(res: FolderResults) -> dict[str, Any]:
@@ -70,16 +72,17 @@ def seed_lottery(res: FolderResults) -> dict[str, Any]:
                 point, whole = reaches(t, gap, lo, hi)
                 n_episodes = len(episodes[run])
                 pairs.append({"seed": i, "e2e_seed": j, "gap": gap, "ci95": [lo, hi], "reaches": point,
-                              "interval_reaches": whole})
+                              "within_noise": whole})
                 rows.append([method_name(m), str(i), str(j), f"{gap:.1f}", f"[{lo:.1f}, {hi:.1f}]",
                              "-" if point is None else ("yes" if point else "no"),
                              "-" if whole is None else ("yes" if whole else "no")])
         out["methods"][m] = {"target": t, "pairs": pairs, **_shares(pairs)}
+    out["order"] = list(out["methods"])  # JSON objects are written with sorted keys
     out["episodes"] = n_episodes
     if rows:
         write_table(res.out / "tables", "seed_lottery",
                     ["Method", "Method seed", "E2E seed", "E2E - method (pp)", "95 % CI (episodes)", "Reaches",
-                     "Interval reaches"], rows,
+                     "Within noise"], rows,
                     CAPTION.replace("N paired", f"{n_episodes} paired").replace("+-M", f"+-{EQUIVALENCE_MARGIN:.0f}"))
     write_json(res.out / "tables" / LOTTERY_FILE, out)
     return out
@@ -87,9 +90,9 @@ def seed_lottery(res: FolderResults) -> dict[str, Any]:
 
 def _shares(pairs: list[dict[str, Any]]) -> dict[str, Any]:
     if not pairs or pairs[0]["reaches"] is None:
-        return {"share": None, "interval_share": None}
+        return {"share": None, "noise_share": None}
     return {"share": float(np.mean([p["reaches"] for p in pairs])),
-            "interval_share": float(np.mean([p["interval_reaches"] for p in pairs]))}
+            "noise_share": float(np.mean([p["within_noise"] for p in pairs]))}
 
 
 def lottery_lines(lottery: dict[str, Any], out: Path) -> list[str]:
@@ -98,7 +101,8 @@ def lottery_lines(lottery: dict[str, Any], out: Path) -> list[str]:
     if not methods:
         return []
     lines = ["## The seed lottery: one network per method, as the paper compares them", ""]
-    for m, x in methods.items():
+    for m in lottery.get("order", list(methods)):
+        x = methods[m]
         n = len(x["pairs"])
         gaps = [p["gap"] for p in x["pairs"]]
         if x["target"] is None:
@@ -106,6 +110,6 @@ def lottery_lines(lottery: dict[str, Any], out: Path) -> list[str]:
                          f"{max(gaps):.1f} pp (the paper makes no claim for it).")
             continue
         lines.append(f"- {method_name(m)}: {round(x['share'] * n)} of {n} pairs reach {x['target']['text']} "
-                     f"({100 * x['share']:.0f} %), {round(x['interval_share'] * n)} of {n} with their whole "
-                     f"episode interval; the gaps run from {min(gaps):.1f} to {max(gaps):.1f} pp.")
+                     f"({100 * x['share']:.0f} %), {round(x['noise_share'] * n)} of {n} within the evaluation's "
+                     f"noise of it (their episode interval); the gaps run from {min(gaps):.1f} to {max(gaps):.1f} pp.")
     return [*lines, "", (Path(out) / "tables" / "seed_lottery.md").read_text(), ""]

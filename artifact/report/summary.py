@@ -314,11 +314,12 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
              "The paper compares one trained network per method. Every (method seed i, E2E seed j) pair of "
              "evaluated networks is one such draw: its collision-rate gap in the unseen rooms over the same seeded "
              "episodes, with the paired 95 % t interval over those episodes (the evaluation's noise, not the "
-             "training's). A pair reaches the paper when its gap does: "
+             "training's). A pair reaches the paper when its gap does, and comes within episode noise of it "
+             "when its interval does: "
              + "; ".join(f"{method_name(m)}: {targets[m]['text']}" for m in methods if targets[m]) + ".", ""]
     header = ["condition"]
     for m in methods:
-        header += [f"{method_name(m)} pairs", "reach (gap)", "reach (whole interval)", "gaps (pp)"]
+        header += [f"{method_name(m)} pairs", "reach (gap)", "within episode noise", "gaps (pp)"]
     rows = []
     for c, doc in lots:
         row = [c.short]
@@ -328,7 +329,7 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
                 row += ["-"] * 4
                 continue
             n, gaps = len(x["pairs"]), [p["gap"] for p in x["pairs"]]
-            row += [str(n), _share(x["share"], n), _share(x["interval_share"], n), f"{min(gaps):.1f} .. {max(gaps):.1f}"]
+            row += [str(n), _share(x["share"], n), _share(x["noise_share"], n), f"{min(gaps):.1f} .. {max(gaps):.1f}"]
         rows.append(row)
     if ref:
         row = [next(c.short for c in conds if c.reference) + ", one network per method"]
@@ -367,7 +368,7 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
 
 def _lottery_methods(lots: list[tuple[Condition, dict[str, Any]]]) -> list[str]:
     """Every method with pairs in some condition, in order of first appearance."""
-    return list(dict.fromkeys(m for _, doc in lots for m in doc["methods"]))
+    return list(dict.fromkeys(m for _, doc in lots for m in doc.get("order", doc["methods"])))
 
 
 def _share(share: float | None, n: int) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 
 from safenav_recipes.atomic import write_text
 
-from ..paper_numbers import TABLE2, method_name, paper_table1, paper_table2
+from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name, paper_table1, paper_table2
 from .data import FolderResults
 
 
@@ -77,7 +77,9 @@ def table1(res: FolderResults) -> dict[str, dict[str, float]]:
         gains[m] = g
         rows.append(row(method_name(m), m, g))
     ref = res.reference
-    for m in [m for m in ref if m != "e2e" and "e2e" in ref]:  # the authors' released networks: one each
+    # The authors' released networks, one each, in the folder's order of methods.
+    order = list(dict.fromkeys([*(m for m in res.methods if m in ref), *ref]))
+    for m in [m for m in order if m != "e2e" and "e2e" in ref]:
         g = {r: 100 * (ref["e2e"]["evals"][r]["collision_rate"] - ref[m]["evals"][r]["collision_rate"])
              for r in res.rooms}
         g["average"] = float(np.mean([g[r] for r in res.rooms]))
@@ -164,8 +166,8 @@ READINGS_CAPTION = ("Table 2 for the authors' released networks (one network eac
                     "[y0, y1, y2] on the build's outputs; the paper gives only Theta0 in indices). \"box\": "
                     "uniform over the input box, the 0/1 hit and no-hit flags read as continuous [0, 1] inputs; "
                     "\"0/1 flags\": each ray's flags drawn among the valid combinations the box admits (wall hit, "
-                    "nothing hit at range 1.0, obstacle hit). The paper's value (mean ± std over its 15 "
-                    "networks) beside them.")
+                    "nothing hit at range 1.0, obstacle hit). The paper's value (mean ± std over its "
+                    f"{TABLE2_NETWORKS} networks) beside them.")
 
 NEAR_SDS = 2.0
 """A reading comes near the paper's value when it lies within this many of the paper's standard deviations."""
