@@ -135,7 +135,7 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     r = _artifact("compare", ref, cand)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()
-    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 6 table files match the reference")
+    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 9 table files match the reference")
     assert "claims: 6 of 6 verdicts as in the reference" in lines[-1] and "eval/e2e-s0/episodes.parquet" in lines[-1]
     assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), the candidate on CPU A "
                          "(avx2 fma); torch and PhysX choose their float kernels by CPU, so weights and episodes are "
