@@ -209,3 +209,21 @@ def test_each_lottery_pair_is_the_paired_difference_of_its_two_networks(tmp_path
     assert pair["reaches"] == (pair["gap"] >= rules.paper_unseen_gain("tol", res.unseen))
     share = np.mean([p["reaches"] for p in lottery["methods"]["tol"]["pairs"]])
     assert lottery["methods"]["tol"]["share"] == pytest.approx(share)
+
+
+def test_summarize_takes_the_folders_it_is_given_and_refuses_one_that_is_not_a_results_folder(tmp_path, capsys):
+    from safenav_artifact.cli import main
+
+    folder = tmp_path / "paper-normalised"
+    folder.mkdir()
+    shutil.copy(ROOT / "results" / "paper-normalised" / "manifest.json", folder / "manifest.json")
+    shutil.copytree(ROOT / "results" / "paper-normalised" / "tables", folder / "tables")
+    assert main(["summarize", "--results", str(tmp_path), str(folder)]) == 0
+    text = (tmp_path / "SUMMARY.md").read_text()
+    assert "`paper-normalised`: paper-normalised preset, this artifact's learner, 3 seeds per method" in text
+    assert "Welch t intervals" in text and "## How many seeds would settle the open claims" in text
+    assert "| `paper-normalised` | 9 | 1 (11 %) |" in text  # the lottery's ToL pairs reaching 10.8 pp
+    assert "`paper`:" not in text  # only the folder given
+    capsys.readouterr()
+    assert main(["summarize", "--results", str(tmp_path), str(tmp_path / "tables")]) == 2
+    assert "not a results folder of artifact reproduce-all" in capsys.readouterr().err
