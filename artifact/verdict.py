@@ -65,9 +65,13 @@ class Comparison:
 
     @property
     def same_cpu(self) -> bool | None:
-        """Whether both folders were made on one CPU type (model and vector features); None: not recorded."""
-        cpus = [(self.machines.get(k) or {}).get("cpu") for k in ("reference", "candidate")]
-        return None if None in cpus else cpus[0] == cpus[1]
+        """Whether both folders were made on one CPU type (model and vector features) under one float-kernel pin
+        (safenav_artifact.numerics; a folder made before the pin records none); None: a CPU not recorded."""
+        records = [self.machines.get(k) or {} for k in ("reference", "candidate")]
+        cpus = [r.get("cpu") for r in records]
+        if None in cpus:
+            return None
+        return cpus[0] == cpus[1] and _pin(records[0]) == _pin(records[1])
 
     @property
     def in_tables(self) -> bool:
@@ -107,14 +111,17 @@ class Comparison:
     def machines_line(self) -> str:
         """Where each folder was made, and what that means for bit-identity."""
         def cpu(key: str) -> str:
-            c = (self.machines.get(key) or {}).get("cpu")
-            return f"{c['model']} ({' '.join(c['isa']) or 'no AVX'})" if c else "a CPU it does not record"
+            record = self.machines.get(key) or {}
+            c = record.get("cpu")
+            where = f"{c['model']} ({' '.join(c['isa']) or 'no AVX'})" if c else "a CPU it does not record"
+            pin = _pin(record)[0]
+            return f"{where}, {'numerics pin ' + pin if pin else 'no numerics pin'}"
 
         ref, cand = cpu("reference"), cpu("candidate")
         if self.same_cpu:
             return f"machines: both made on {ref}: bit-identical files are expected"
-        return (f"machines: the reference was made on {ref}, the candidate on {cand}; torch and PhysX choose their "
-                "float kernels by CPU, so weights and episodes are bit-identical only on the reference's CPU type")
+        return (f"machines: the reference was made on {ref}, the candidate on {cand}; weights and episodes are "
+                "bit-identical only on one CPU type under one numerics pin (PhysX's contacts round by CPU design)")
 
     def _claims_s(self) -> str:
         if not self.claims:
@@ -207,3 +214,9 @@ def _item_lines(i: Item, per_item: int = 5) -> Iterable[str]:
         yield f"      {d}"
     if i.n_differences > min(per_item, len(i.differences)):
         yield f"      ... {i.n_differences - min(per_item, len(i.differences))} more"
+
+
+def _pin(machine: dict[str, Any]) -> tuple[str | None, tuple]:
+    """A manifest's float-kernel pin: its name and variables (None, () for a folder made without one)."""
+    numerics = machine.get("numerics") or {}
+    return numerics.get("pin"), tuple(sorted((numerics.get("env") or {}).items()))

@@ -119,6 +119,14 @@ def _set_cpu(folder: Path, cpu: dict | None) -> None:
     manifest.write_text(json.dumps(doc))
 
 
+def _set_numerics(folder: Path, numerics: dict | None) -> None:
+    manifest = folder / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    doc["machine"] = {k: v for k, v in doc["machine"].items() if k != "numerics"} | (
+        {"numerics": numerics} if numerics else {})
+    manifest.write_text(json.dumps(doc))
+
+
 def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_not(quick_copy, tmp_path):
     # The episode rows differ as floats do between CPU types; the tables are the reference's.
     cand = _copy(quick_copy, tmp_path / "cand")
@@ -137,15 +145,23 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     lines = r.stdout.strip().splitlines()
     assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 9 table files match the reference")
     assert "claims: 6 of 6 verdicts as in the reference" in lines[-1] and "eval/e2e-s0/episodes.parquet" in lines[-1]
-    assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), the candidate on CPU A "
-                         "(avx2 fma); torch and PhysX choose their float kernels by CPU, so weights and episodes are "
-                         "bit-identical only on the reference's CPU type")
+    assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), no numerics pin, the "
+                         "candidate on CPU A (avx2 fma), no numerics pin; weights and episodes are bit-identical only "
+                         "on one CPU type under one numerics pin (PhysX's contacts round by CPU design)")
     assert _artifact("compare", ref, cand, "--exact").returncode == 1
     # The same difference on one CPU type is a real one.
     _set_cpu(ref, here)
     same = _artifact("compare", ref, cand)
     assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
-    assert "machines: both made on CPU A (avx2 fma)" in same.stdout
+    assert "machines: both made on CPU A (avx2 fma), no numerics pin" in same.stdout
+    # On one CPU type, a folder made under the numerics pin and one made before it differ by the pin's rounding.
+    _set_numerics(cand, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
+    pinned = _artifact("compare", ref, cand)
+    assert pinned.returncode == 0 and "REPRODUCED IN ITS TABLES" in pinned.stdout.strip().splitlines()[-1]
+    assert "candidate on CPU A (avx2 fma), numerics pin x86-64-avx2-compatible-1" in pinned.stdout
+    _set_numerics(ref, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
+    assert _artifact("compare", ref, cand).returncode == 1  # both pinned on one CPU type: bits must agree
+    _set_numerics(cand, None)
     # A reference that records no CPU counts as another CPU type; a changed table fails on any CPU.
     _set_cpu(ref, None)
     assert _artifact("compare", ref, cand).returncode == 0
