@@ -16,7 +16,7 @@ means, leaving out what records the machine and the moment (paths and times):
 - report: REPORT.md, as the tables, its step-time section left out; reported, it does not fail.
 
 Files written before a field or key was added compare by what both hold, and say so ("older
-format"): config fields the config hash leaves out at their defaults (`HASH_NEUTRAL`) may be
+format"): config fields the config hash leaves out at their defaults (`safenav_recipes.records`) may be
 absent from one side; a last or stage checkpoint written before checkpoints held the stage's
 action log keeps its resume state (the episodes in flight, the world) in another layout, so it
 is left out, as is the optimizer's `foreach` option (how the update runs, not what it computes).
@@ -550,11 +550,11 @@ def _common_format(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
 
 def _without_neutral(c: _Collector, a: Any, b: Any) -> tuple[Any, Any]:
     """Two configs without the fields one side lacks and the other holds at the value the config hash ignores."""
-    from safenav_recipes.run_dir import HASH_NEUTRAL
+    from safenav_recipes.records import defaults
 
     if not (isinstance(a, dict) and isinstance(b, dict)):
         return a, b
-    drop = sorted(k for k, v in HASH_NEUTRAL.items() if (k in a) != (k in b) and a.get(k, b.get(k)) == v)
+    drop = sorted(k for k, v in defaults("run").items() if (k in a) != (k in b) and a.get(k, b.get(k)) == v)
     if not drop:
         return a, b
     c.left_out.append(", ".join(drop) + " (absent on one side, at their defaults on the other)")

@@ -1,12 +1,24 @@
 """A graph of steps with cached outputs: what `artifact reproduce-all` runs.
 
-Each step has an id, a JSON configuration, the ids it depends on and the
-dotted name of the function that runs it. A step's key is the hash of its
-configuration and of its dependencies' keys, so a changed configuration reruns
-exactly the steps downstream of it. A finished step leaves a record
-(`<out>/steps/<id>.json`: key, configuration, seeds, code version, seconds,
-outputs), written atomically after its outputs; a rerun skips steps whose
-record carries the current key, and an interrupted run resumes from there.
+Each step has an id, a JSON configuration, the ids it depends on, the data files it
+reads (`inputs`, labelled: safenav_artifact.inputs) and the dotted name of the function
+that runs it. A step's key is the hash of its function, its configuration, the content
+of its input files and its dependencies' keys, so a changed configuration or file reruns
+exactly the steps that read it and those downstream of them. A finished step leaves a
+record (`<out>/steps/<id>.json`: schema, key, configuration, input hashes, seeds, code
+version, seconds, outputs), written atomically after its outputs; a rerun skips steps
+whose record carries the current key, and an interrupted run resumes from there. A step
+whose dependency reruns reruns too.
+
+Records of schema 1 (written before input hashes existed) hold a key over the function,
+configuration and dependencies only. Such a record stays valid while that key matches,
+each of its inputs is as the shipped file was then (`inputs.LEGACY_FILE`) and every step
+it read stays valid the same way; so a folder of committed results made before input
+hashes is not recomputed, and an edited file still reruns what read it.
+
+Code is not part of a key: each record names the code version that made it (`code_version`),
+`Pipeline.plan` marks the records made by another one, and `code_difference` says which
+files of the code differ. Reusing them is the default; `rerun_changed_code` reruns them.
 """
 
 from __future__ import annotations
@@ -32,6 +44,10 @@ from pathlib import Path
 from typing import Any
 
 from safenav_recipes.atomic import write_json
+from safenav_recipes.records import SCHEMA
+
+from .inputs import digest, legacy_inputs
+from .layout import ResultsDir
 
 
 @dataclass(frozen=True)
@@ -48,6 +64,21 @@ class Step:
     """Ids of steps whose outputs this one reads."""
     kind: str = "local"
     """"remote" steps may run on a Ray cluster; "local" ones always run here."""
+    inputs: tuple[tuple[str, str], ...] = ()
+    """(label, path) of every data file the step reads: their content is hashed into its key, their paths
+    are not; the function gets them as the keyword `inputs` (label -> path)."""
+
+
+@dataclass(frozen=True)
+class Planned:
+    """What a run would do with one step, and why."""
+
+    id: str
+    run: bool
+    reason: str
+    """Why it runs ("" when it is skipped)."""
+    other_code: str | None = None
+    """The code version of a record made by other code than this (None: this code, or no record)."""
 
 
 @dataclass
@@ -68,10 +99,9 @@ def canonical_hash(data: Any) -> str:
 
 def code_version() -> str:
     """The git commit of the artifact (with "+dirty" when the tree has changes), or "unknown"."""
-    here = Path(__file__).resolve()
-    root = here.parents[1]
+    root = _checkout()
     # Only a source checkout has a commit: an installed package's folder may sit inside another repository.
-    if here.parent.name != "artifact" or not (root / "pyproject.toml").is_file():
+    if root is None:
         return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
@@ -81,6 +111,65 @@ def code_version() -> str:
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
+
+
+CODE_PATHS = ("envs", "recipes", "artifact", "pyproject.toml", "constraints.txt")
+"""What counts as the artifact's code when two versions are compared (not tests, docs or results)."""
+
+
+def _checkout() -> Path | None:
+    """The source checkout this code runs from, or None (an installed package)."""
+    here = Path(__file__).resolve()
+    root = here.parents[1]
+    return root if here.parent.name == "artifact" and (root / "pyproject.toml").is_file() else None
+
+
+def code_difference(recorded: str) -> dict[str, Any]:
+    """Which files of the code differ between a recorded code version and the code here.
+
+    {"version": recorded, "files": [paths] or None, "note": words}: `files` lists the code files that
+    differ between the recorded commit and this checkout's working tree (git); None where no git history
+    can say (an installed package, an unknown version, a commit this checkout lacks).
+    """
+    commit, _, dirty = recorded.partition("+")
+    root = _checkout()
+    note = " (it also had uncommitted changes, which no record holds)" if dirty else ""
+    if root is None or commit == "unknown" or not commit:
+        return {"version": recorded, "files": None,
+                "note": "no git history here to say which files differ" + note}
+    try:
+        diff = subprocess.run(["git", "diff", "--name-only", commit, "--", *CODE_PATHS], cwd=root,
+                              capture_output=True, text=True, check=True).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        return {"version": recorded, "files": None,
+                "note": f"commit {short_version(commit)} is not in this checkout's history" + note}
+    # Data files are inputs, hashed into the keys; what is listed here is code.
+    code = [f for f in diff if f.endswith(".py") or f in CODE_PATHS]
+    return {"version": recorded, "files": code, "note": note.strip(" ()")}
+
+
+def describe_files(files: list[str], per_package: int = 4) -> str:
+    """Changed files by package, e.g. "envs (2): room.py, scene.py; recipes (9): train.py, ... and 5 more"."""
+    if not files:
+        return "none"
+    groups: dict[str, list[str]] = {}
+    for f in files:
+        top, _, rest = f.partition("/")
+        groups.setdefault(top, []).append(rest or top)
+    parts = []
+    for top, names in groups.items():
+        if names == [top]:
+            parts.append(top)
+            continue
+        more = f" and {len(names) - per_package} more" if len(names) > per_package else ""
+        parts.append(f"{top} ({len(names)}): {', '.join(names[:per_package])}{more}")
+    return "; ".join(parts)
+
+
+def short_version(version: str) -> str:
+    """A code version as people read it: a short commit (and "+dirty")."""
+    commit, plus, rest = version.partition("+")
+    return (commit[:8] if len(commit) == 40 else commit) + plus + rest
 
 
 ISA_FLAGS = ("avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "avx2", "fma")
@@ -120,8 +209,13 @@ class Pipeline:
         except graphlib.CycleError as e:
             raise ValueError(f"dependency cycle: {' -> '.join(e.args[1])}") from None
         self.out = Path(out_dir)
-        self.keys = self._keys()
+        self.layout = ResultsDir(self.out)
+        self.digests = self._digests()
+        self.keys = self._keys(legacy=False)
+        self.legacy_keys = self._keys(legacy=True)
         self.dependents = self._dependents()
+        self._fresh: dict[str, dict[str, Any]] = {}
+        self._planned = False
 
     def _dependents(self) -> dict[str, int]:
         """How many steps depend on each step, directly or not."""
@@ -131,13 +225,31 @@ class Pipeline:
                 below[d] |= below[sid] | {sid}
         return {sid: len(v) for sid, v in below.items()}
 
-    def _keys(self) -> dict[str, str]:
+    def _digests(self) -> dict[str, dict[str, str]]:
+        """Per step: label -> content hash of each input file (each file read once)."""
+        seen: dict[str, str] = {}
+        out = {}
+        for sid, s in self.steps.items():
+            for label, path in s.inputs:
+                if path not in seen:
+                    try:
+                        seen[path] = digest(path)
+                    except FileNotFoundError:
+                        raise ValueError(f"step {sid}: input {label} ({path}) not found") from None
+            out[sid] = {label: seen[path] for label, path in s.inputs}
+        return out
+
+    def _keys(self, legacy: bool) -> dict[str, str]:
+        """Every step's key; `legacy`: the key of schema-1 records (no input hashes)."""
         keys: dict[str, str] = {}
 
         def key(sid: str) -> str:
             if sid not in keys:
                 s = self.steps[sid]
-                keys[sid] = canonical_hash({"func": s.func, "config": s.config, "deps": [key(d) for d in s.deps]})
+                what = {"func": s.func, "config": s.config, "deps": [key(d) for d in s.deps]}
+                if self.digests[sid] and not legacy:  # a step that reads no file keeps the key it had
+                    what["inputs"] = self.digests[sid]
+                keys[sid] = canonical_hash(what)
             return keys[sid]
 
         for sid in self.steps:
@@ -145,18 +257,84 @@ class Pipeline:
         return keys
 
     def record_path(self, sid: str) -> Path:
-        return self.out / "steps" / f"{sid}.json"
+        return self.layout.record(sid)
+
+    def _read_record(self, sid: str) -> dict[str, Any] | None | bool:
+        """The record on disk; None when there is none, False when it is not one."""
+        try:
+            rec = json.loads(self.record_path(sid).read_text())
+        except FileNotFoundError:
+            return None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return False
+        return rec if isinstance(rec, dict) else False
 
     def record(self, sid: str) -> dict[str, Any] | None:
-        p = self.record_path(sid)
-        try:
-            rec = json.loads(p.read_text())
-        except (FileNotFoundError, json.JSONDecodeError):
-            return None
-        return rec if rec.get("key") == self.keys[sid] else None
+        """The step's record when it is valid for the step as it is now (see `plan`), else None."""
+        if not self._planned:
+            self.plan()
+        return self._fresh.get(sid)
 
-    def pending(self) -> list[str]:
-        return [sid for sid in self.order() if self.record(sid) is None]
+    def plan(self, rerun_changed_code: bool = False) -> list[Planned]:
+        """Per step in dependency order: whether a run would run it, why, and whether other code made its record."""
+        now = code_version()
+        items: dict[str, Planned] = {}
+        legacy_valid: set[str] = set()  # steps whose valid record is a schema-1 one
+        self._fresh = {}
+        for sid in self.order():
+            s = self.steps[sid]
+            rec = self._read_record(sid)
+            rerun = [d for d in s.deps if items[d].run]
+            reason = ""
+            if rec is None:
+                reason = "not run yet"
+            elif rec is False:
+                reason = "its record is damaged"
+            elif rerun:
+                reason = f"it reads {rerun[0]}, which runs" + (f" (and {len(rerun) - 1} more)" if len(rerun) > 1 else "")
+            elif rec.get("schema", 1) < 2:
+                reason = self._legacy_change(sid, rec, legacy_valid)
+            elif rec.get("key") != self.keys[sid]:
+                reason = self._change(sid, rec)
+            other = None
+            if not reason:
+                version = rec.get("code_version", "unknown")
+                other = None if version == now else version
+                if other is not None and rerun_changed_code:
+                    reason = f"made by other code ({short_version(version)})"
+            if not reason:
+                self._fresh[sid] = rec
+                if rec.get("schema", 1) < 2:
+                    legacy_valid.add(sid)
+            items[sid] = Planned(sid, bool(reason), reason, other)
+        self._planned = True
+        return list(items.values())
+
+    def _change(self, sid: str, rec: dict[str, Any]) -> str:
+        """Why a record of this schema no longer fits the step."""
+        s = self.steps[sid]
+        inputs = rec.get("inputs", {})
+        changed = sorted(k for k in set(inputs) | set(self.digests[sid]) if inputs.get(k) != self.digests[sid].get(k))
+        if changed:
+            return "input changed: " + ", ".join(changed)
+        return _config_change(rec, s) or "a step it reads was computed again"
+
+    def _legacy_change(self, sid: str, rec: dict[str, Any], legacy_valid: set[str]) -> str:
+        """Why a record without input hashes no longer fits the step ("" when it still does)."""
+        s = self.steps[sid]
+        if rec.get("key") != self.legacy_keys[sid]:
+            return _config_change(rec, s) or "its key changed"
+        before = legacy_inputs()
+        changed = sorted(k for k, h in self.digests[sid].items() if k in before and before[k] != h)
+        if changed:
+            return "input changed since it ran: " + ", ".join(changed)
+        redone = [d for d in s.deps if d not in legacy_valid]
+        if redone:
+            return f"{redone[0]}, which it reads, was computed again since"
+        return ""
+
+    def pending(self, rerun_changed_code: bool = False) -> list[str]:
+        return [p.id for p in self.plan(rerun_changed_code) if p.run]
 
     def order(self) -> list[str]:
         seen: list[str] = []
@@ -173,9 +351,9 @@ class Pipeline:
         return seen
 
     def run(self, jobs: int = 1, executor: str = "local", progress: Callable[[str, str], None] | None = None,
-            ) -> dict[str, dict]:
-        """Run every step whose record is missing or stale; returns all records."""
-        todo = set(self.pending())
+            rerun_changed_code: bool = False) -> dict[str, dict]:
+        """Run every step whose record is missing or stale (see `plan`); returns all records."""
+        todo = set(self.pending(rerun_changed_code))
         done = {sid for sid in self.steps if sid not in todo}
         running: dict[Future | Any, str] = {}
         pool = _make_pool(executor, jobs)
@@ -203,12 +381,14 @@ class Pipeline:
                     except Exception as e:
                         raise StepFailed(sid, f"{type(e).__name__}: {e}", traceback.format_exc()) from e
                     s = self.steps[sid]
-                    write_json(self.record_path(sid), {
-                        "id": sid, "key": self.keys[sid], "config": s.config, "deps": list(s.deps),
-                        "seeds": {k: v for k, v in s.config.items() if "seed" in k},
+                    rec = {
+                        "schema": SCHEMA, "id": sid, "key": self.keys[sid], "config": s.config, "deps": list(s.deps),
+                        "inputs": self.digests[sid], "seeds": {k: v for k, v in s.config.items() if "seed" in k},
                         "code_version": code_version(), "seconds": round(seconds, 2),
                         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "outputs": outputs,
-                    })
+                    }
+                    write_json(self.record_path(sid), rec)
+                    self._fresh[sid] = rec
                     done.add(sid)
                     if progress:
                         progress(sid, f"done in {seconds:.1f} s")
@@ -222,8 +402,28 @@ def run_step(step: Step, out_dir: str) -> tuple[dict, float]:
     module, name = step.func.split(":")
     fn = getattr(importlib.import_module(module), name)
     start = time.perf_counter()
-    outputs = fn(step.config, Path(out_dir)) or {}
+    extra = {"inputs": dict(step.inputs)} if step.inputs else {}
+    outputs = fn(step.config, Path(out_dir), **extra) or {}
     return outputs, time.perf_counter() - start
+
+
+def _config_change(rec: dict[str, Any], step: Step) -> str:
+    """The configuration fields in which a record and its step differ, in words ("" when none)."""
+    old, new = rec.get("config", {}), step.config
+    if not isinstance(old, dict):
+        return "its configuration changed"
+    diff = sorted(k for k in set(old) | set(new) if old.get(k, "(none)") != new.get(k, "(none)"))
+    if not diff:
+        return "" if rec.get("deps", list(step.deps)) == list(step.deps) else "it reads other steps"
+    shown = [f"{k}: {_brief(old.get(k, '(none)'))} -> {_brief(new.get(k, '(none)'))}" for k in diff[:3]]
+    return "configuration changed (" + "; ".join(shown) + (f"; {len(diff) - 3} more" if len(diff) > 3 else "") + ")"
+
+
+def _brief(v: Any) -> str:
+    text = json.dumps(v, sort_keys=True) if not isinstance(v, str) else v
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 
 
 def _die_with_parent(parent: int) -> None:

@@ -13,104 +13,154 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from safenav_recipes.records import without_defaults
+
+from . import inputs as I
+from .layout import REFERENCE_METHODS, ResultsDir, parse_run_name, reference_model, reference_run, run_name
 from .pipeline import Step
 from .profiles import Profile
 from .tracking import log_step_summary, pipeline_group
 
-
-def run_name(method: str, seed: int) -> str:
-    """The folder name of one training run, e.g. "tol-s0"."""
-    return f"{method}-s{seed}"
-
-
-REFERENCE_METHODS = ("e2e", "tol", "ft")
-"""The authors' released networks, one per method: run names "authors-<method>", models "authors:<method>"."""
-
-
-def parse_run_name(name: str) -> tuple[str, int]:
-    """The inverse of `run_name`; a reference network ("authors-tol") has seed 0."""
-    if name.startswith("authors-"):
-        return name, 0
-    method, seed = name.rsplit("-s", 1)
-    return method, int(seed)
+__all__ = ["REFERENCE_METHODS", "build_steps", "parse_run_name", "run_name"]  # the names once defined here
 
 
 def build_steps(profile: Profile) -> list[Step]:
-    """The pipeline of one profile: 3 methods x 3 seeds trained, each evaluated and verified, then the report."""
+    """The pipeline of one profile: every method x seed trained, each evaluated and verified, then the report.
+
+    Step configurations name the study's items (methods, rooms, robot, property file) by name, with the added
+    fields at their defaults left out (safenav_recipes.records), so the committed records keep their keys; the
+    files behind the names are each step's inputs."""
+    files = _Files(profile)
     steps: list[Step] = []
     for method in profile.methods:
+        curriculum = profile.curriculum(method)
         for seed in profile.train_seeds:
             name = run_name(method, seed)
-            train = {"method": method, "seed": seed, "profile": profile.train_profile}
-            if profile.preset != "paper":  # the default stays out, so paper-preset step keys are unchanged
-                train["preset"] = profile.preset
-            if profile.learner != "artifact":  # likewise
-                train["learner"] = profile.learner
-            if profile.curriculum(method) != method:
-                train["curriculum"] = profile.curriculum(method)
-            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, kind="remote"))
-            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
+            train = without_defaults({
+                "method": method, "seed": seed, "profile": profile.train_profile, "preset": profile.preset,
+                "learner": profile.learner, "curriculum": None if curriculum == method else curriculum,
+                "robot": profile.robot}, "train")
+            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, kind="remote",
+                              inputs=files.training(curriculum)))
+            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", without_defaults({
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
-                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
-            }, deps=(f"train/{name}",), kind="remote"))
-            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
+                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes, "robot": profile.robot,
+            }, "evaluate"), deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
+            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", without_defaults({
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
-                "estimate_seed": 0,
-            }, deps=(f"train/{name}",), kind="remote"))
-            steps.append(_states_step(profile, name, {"models": profile.verify_models}, (f"train/{name}",)))
+                "estimate_seed": 0, "properties": profile.properties,
+            }, "verify"), deps=(f"train/{name}",), kind="remote", inputs=files.verification()))
+            steps.append(_states_step(profile, files, name, {"models": profile.verify_models}, (f"train/{name}",)))
     if profile.reference_policies:
         for method in REFERENCE_METHODS:
-            name = f"authors-{method}"
-            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", {
-                "run": name, "model": f"authors:{method}", "rooms": list(profile.eval_rooms),
-                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes}, kind="remote"))
-            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", {
-                "run": name, "model": f"authors:{method}", "models": 1, "half_width": profile.verify_half_width,
+            name, model = reference_run(method), reference_model(method)
+            net = (I.shipped_input("network", name),)
+            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", without_defaults({
+                "run": name, "model": model, "rooms": list(profile.eval_rooms),
+                "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes, "robot": profile.robot,
+            }, "evaluate"), kind="remote", inputs=files.evaluation() + net))
+            steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", without_defaults({
+                "run": name, "model": model, "models": 1, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
-                "estimate_seed": 0}, kind="remote"))
-            steps.append(_states_step(profile, name, {"model": f"authors:{method}", "models": 1}, ()))
-            steps.append(_readings_step(profile, name, f"authors:{method}"))
+                "estimate_seed": 0, "properties": profile.properties}, "verify"), kind="remote",
+                inputs=files.verification() + net))
+            steps.append(_states_step(profile, files, name, {"model": model, "models": 1}, (), net))
+            steps.append(_readings_step(profile, files, name, model, net))
     every = tuple(s.id for s in steps)
-    steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every))
+    steps.append(Step("report", "safenav_artifact.steps:report_step", {"profile": profile.as_dict()}, deps=every,
+                      inputs=files.verification()))
     return steps
 
 
-def _states_step(profile: Profile, run: str, which: dict[str, Any], deps: tuple[str, ...]) -> Step:
+class _Files:
+    """The input files of a profile's steps, as (label, path): the study's own where it names them, else shipped."""
+
+    def __init__(self, profile: Profile):
+        self.profile = profile
+        self.robot = profile.robot or I.preset_robot(profile.preset)
+
+    def _of(self, kind: str, name: str) -> tuple[str, str]:
+        own = self.profile.file_of(kind, name)
+        return (f"{kind}:{name}", own) if own is not None else I.shipped_input(kind, name)
+
+    def robot_files(self) -> tuple[tuple[str, str], ...]:
+        return I.robot_inputs(self.robot, self.profile.file_of("robot", self.robot))
+
+    def training(self, curriculum: str) -> tuple[tuple[str, str], ...]:
+        """The curriculum, its stages' rooms and the robot."""
+        label, path = self._of("curriculum", curriculum)
+        return ((label, path), *I.curriculum_room_inputs(path), *self.robot_files())
+
+    def evaluation(self) -> tuple[tuple[str, str], ...]:
+        """The test rooms and the robot."""
+        return (*(self._of("room", r) for r in self.profile.eval_rooms), *self.robot_files())
+
+    def verification(self) -> tuple[tuple[str, str], ...]:
+        """The property file."""
+        return (self._of("properties", self.profile.properties or I.DEFAULT_PROPERTIES),)
+
+
+def _states_step(profile: Profile, files: _Files, run: str, which: dict[str, Any], deps: tuple[str, ...],
+                 extra: tuple[tuple[str, str], ...] = ()) -> Step:
     """Violation rates over realizable states and local certificates: a step of its own, so that the box
     verification's records (and their keys) stay as they were."""
-    return Step(f"states/{run}", "safenav_artifact.steps:states_step", {
+    return Step(f"states/{run}", "safenav_artifact.steps:states_step", without_defaults({
         "run": run, **which, "confidence": profile.verify_confidence, "rooms": list(profile.eval_rooms),
         "realizable_states": profile.realizable_states, "certify_states": profile.certify_states,
-        "realizable_seed": 0}, deps=deps, kind="remote")
+        "realizable_seed": 0, "robot": profile.robot, "properties": profile.properties}, "states"),
+        deps=deps, kind="remote", inputs=files.evaluation() + files.verification() + extra)
 
 
-def _readings_step(profile: Profile, run: str, model: str) -> Step:
+def _readings_step(profile: Profile, files: _Files, run: str, model: str,
+                   extra: tuple[tuple[str, str], ...]) -> Step:
     """The paper's Theta0 as printed (its indices on the network's own layout) and every property with the
     hit flags at their 0/1 values: a step of its own, beside the box verification, whose record it leaves as it was."""
     from safenav_recipes.verification.index_form import load_index_properties
 
-    return Step(f"readings/{run}", "safenav_artifact.steps:readings_step", {
+    return Step(f"readings/{run}", "safenav_artifact.steps:readings_step", without_defaults({
         "run": run, "model": model, "literal": [p.as_dict() for p in load_index_properties()],
         "half_width": profile.verify_half_width, "confidence": profile.verify_confidence,
-        "estimate_seed": 0}, kind="remote")
+        "estimate_seed": 0, "properties": profile.properties}, "readings"), kind="remote",
+        inputs=files.verification() + extra)
+
+
+def _given(inputs: dict[str, str] | None, kind: str, name: str) -> str:
+    """What a loader takes for an item: its name where the step reads the shipped file, else the study's file."""
+    path = (inputs or {}).get(f"{kind}:{name}")
+    return name if path is None or path == I.shipped_input(kind, name)[1] else path
 
 
 # -- train ----------------------------------------------------------------------
 
 
-def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def _robot(config: dict[str, Any], inputs: dict[str, str] | None) -> str | None:
+    """The robot a step's loaders take: None (the preset's), a shipped robot's name, or the study's folder."""
+    name = config.get("robot")
+    if name is None:
+        return None
+    for label, path in (inputs or {}).items():
+        if label.startswith(f"robot:{name}/"):
+            folder = Path(path).parents[len(Path(label.split("/", 1)[1]).parts) - 1]
+            return name if folder == Path(str(I.shipped_robot(name))) else str(folder)
+    return name
+
+
+def train_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     from safenav.preset import get_preset
     from safenav_recipes.curriculum import load_curriculum
     from safenav_recipes.learners import learner_overrides
-    from safenav_recipes.run_dir import RunDir, config_hash
+    from safenav_recipes.run_dir import config_hash
     from safenav_recipes.train import TrainConfig, train
 
-    run = RunDir(out / "runs" / run_name(config["method"], config["seed"]))
+    run = ResultsDir(out).run(run_name(config["method"], config["seed"]))
+    curriculum_name = config.get("curriculum", config["method"])
+    robot = _robot(config, inputs)
     # `out` relative to the results folder: the run's config and checkpoints hold no path of this machine.
     cfg = replace(TrainConfig(), **learner_overrides(config.get("learner", "artifact")),
-                  method=config.get("curriculum", config["method"]), seed=config["seed"], profile=config["profile"],
-                  preset=config.get("preset", "paper"), out=str(run.path.relative_to(out)))
+                  method=_given(inputs, "curriculum", curriculum_name), seed=config["seed"],
+                  profile=config["profile"], preset=config.get("preset", "paper"),
+                  out=str(run.path.relative_to(out)), **({} if robot is None else {"robot": robot}))
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)
@@ -120,49 +170,71 @@ def train_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
             "final": summary.get("final"), "wall_s": summary.get("wall_s")}
 
 
-def _best_checkpoints(out: Path, run: str, k: int) -> list[Path]:
-    """The k best checkpoints of a run's last stage, best first."""
-    from safenav_recipes.run_dir import RunDir
-
-    return RunDir(out / "runs" / run).best(k)
-
-
 def _model_paths(out: Path, config: dict[str, Any], k: int) -> list[Path | str]:
     """What a step tests: a run's k best checkpoints, a named checkpoint, or a reference network's name."""
-    from safenav_recipes.run_dir import RunDir
-
     model = config.get("model", "best")
     if model.startswith("authors:"):
         return [model]
-    if model == "best":
-        return _best_checkpoints(out, config["run"], k)
-    return [RunDir(out / "runs" / config["run"]).checkpoint(model)]
+    run = ResultsDir(out).run(config["run"])
+    return run.best(k) if model == "best" else [run.checkpoint(model)]
+
+
+def _rooms(config: dict[str, Any], inputs: dict[str, str] | None) -> list[str]:
+    """The step's rooms as the world's loader takes them: shipped names, or the study's files."""
+    return [_given(inputs, "room", r) for r in config["rooms"]]
 
 
 # -- evaluate -------------------------------------------------------------------
 
 
-def evaluate_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def evaluate_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     from safenav_recipes.evaluation import EvalConfig, evaluate, relabel, write_results
 
+    layout = ResultsDir(out)
     ckpt = _model_paths(out, config, 1)[0]
-    cfg = EvalConfig(rooms=tuple(config["rooms"]), seeds=tuple(config["eval_seeds"]),
-                     episodes=config["episodes"], workers=1)
+    rooms = _rooms(config, inputs)
+    robot = _robot(config, inputs)
+    cfg = EvalConfig(rooms=tuple(rooms), seeds=tuple(config["eval_seeds"]), episodes=config["episodes"], workers=1,
+                     **({} if robot is None else {"robot": robot}))
     # Checkpoints named relative to the results folder: the files hold no path of this machine.
-    names = {str(ckpt): str(ckpt.relative_to(out))} if isinstance(ckpt, Path) else {}  # "authors:tol" stays
-    result = relabel(evaluate([str(ckpt)], cfg), names)
-    written = write_results(result, out / "eval" / config["run"])
+    names = {str(ckpt): layout.relative(ckpt)} if isinstance(ckpt, Path) else {}  # "authors:tol" stays
+    result = _named_rooms(relabel(evaluate([str(ckpt)], cfg), names), dict(zip(rooms, config["rooms"], strict=True)))
+    written = write_results(result, layout.eval_dir(config["run"]))
     method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary
                for k in ("success_rate", "collision_rate", "timeout_rate", "deviation_mean")}
     log_step_summary(out, "evaluate", method, seed, config, metrics, group=pipeline_group(out, method))
-    return {"files": {k: str(Path(v).relative_to(out)) for k, v in written.items()}}
+    return {"files": {k: layout.relative(v) for k, v in written.items()}}
+
+
+def _named_rooms(result, names: dict[str, str]):
+    """The evaluation with each room given as a file named by its name, so its files hold no path."""
+    import dataclasses
+
+    import pyarrow as pa
+
+    if all(k == v for k, v in names.items()):
+        return result
+    col = result.episodes.schema.get_field_index("room")
+    renamed = pa.array([names.get(r, r) for r in result.episodes.column(col).to_pylist()], pa.string())
+    return dataclasses.replace(
+        result, episodes=result.episodes.set_column(col, "room", renamed),
+        summary=[{**r, "room": names.get(r["room"], r["room"])} for r in result.summary],
+        meta={**result.meta, "rooms": [names.get(r, r) for r in result.meta.get("rooms", [])]})
 
 
 # -- verify ---------------------------------------------------------------------
 
 
-def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def _property_file(config: dict[str, Any], inputs: dict[str, str] | None) -> str | None:
+    """The property file a step verifies: None for the shipped default, else the file (the study's or shipped)."""
+    name = config.get("properties")
+    if name is None:
+        return None
+    return (inputs or {}).get(f"properties:{name}") or I.shipped_input("properties", name)[1]
+
+
+def verify_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     import torch
 
     from safenav.preset import get_preset
@@ -182,7 +254,7 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     for path in _model_paths(out, config, config["models"]):
         actor, meta = load_actor(path)
         net = from_torch(actor)
-        props = compile_properties(get_preset(meta["preset"]))
+        props = compile_properties(get_preset(meta["preset"]), path=_property_file(config, inputs))
         estimates = violation_rates(net, list(props), EstimateConfig(
             half_width=config["half_width"], confidence=config["confidence"], seed=config["estimate_seed"]))
         for prop, est in zip(props, estimates, strict=True):
@@ -195,12 +267,13 @@ def verify_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
     metrics = {f"{p}/violation_rate": sum(r["estimate"] for r in rows if r["property"] == p)
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
     log_step_summary(out, "verify", method, seed, config, metrics, group=pipeline_group(out, method))
-    target = out / "verify" / f"{config['run']}.json"
+    layout = ResultsDir(out)
+    target = layout.verify(config["run"])
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
-    return {"file": str(target.relative_to(out))}
+    return {"file": layout.relative(target)}
 
 
-def readings_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def readings_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     """Two readings of the properties beside the box verification: the literal Theta0 (index form) over its
     box, with max(forbidden) < max(allowed) and with the stricter max(forbidden) < min(allowed); and the
     literal Theta0 and the by-meaning Theta0..Theta4 with the hit flags at valid 0/1 combinations."""
@@ -226,7 +299,7 @@ def readings_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
                                                     tuple(InputRange(*r) for r in d["inputs"]),
                                                     tuple(d["allowed"]), tuple(d["forbidden"])), preset)
                for d in config["literal"]]
-    meaning = list(compile_properties(preset))
+    meaning = list(compile_properties(preset, path=_property_file(config, inputs)))
     cfg = EstimateConfig(half_width=config["half_width"], confidence=config["confidence"],
                          seed=config["estimate_seed"])
     rows = []
@@ -252,13 +325,14 @@ def readings_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
                                                     if (p.lower[i], p.upper[i]) != (domain[0][i], domain[1][i])]),
                  "allowed": [preset.actions[j].name for j in p.allowed_idx],
                  "forbidden": [preset.actions[j].name for j in p.forbidden_idx]} for p in literal]
-    target = out / "verify" / f"{config['run']}-readings.json"
+    layout = ResultsDir(out)
+    target = layout.readings(config["run"])
     write_json(target, {"run": config["run"], "model": config["model"], "preset": preset.name,
                         "confidence": config["confidence"], "literal": compiled, "rows": rows})
-    return {"file": str(target.relative_to(out))}
+    return {"file": layout.relative(target)}
 
 
-def states_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def states_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     """Per model and property: the violation rate over realizable states and the certified fractions."""
     import torch
 
@@ -274,20 +348,22 @@ def states_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
         net = from_torch(actor)
         from safenav.preset import get_preset
 
-        props = compile_properties(get_preset(meta["preset"]))
-        for prop, row in zip(props, _realizable_rows(net, meta["preset"], config, state_sets), strict=True):
+        props = compile_properties(get_preset(meta["preset"]), path=_property_file(config, inputs))
+        for prop, row in zip(props, _realizable_rows(net, meta["preset"], config, inputs, state_sets), strict=True):
             rows.append({"model": Path(path).name, "property": prop.name, **row})
     method, seed = parse_run_name(config["run"])
     metrics = {f"{p}/realizable_violation_rate": float(sum(r["realizable"]["rate"] or 0.0 for r in rows
                                                           if r["property"] == p))
                / max(1, sum(r["property"] == p for r in rows)) for p in {r["property"] for r in rows}}
     log_step_summary(out, "states", method, seed, config, metrics, group=pipeline_group(out, method))
-    target = out / "verify" / f"{config['run']}-states.json"
+    layout = ResultsDir(out)
+    target = layout.states(config["run"])
     write_json(target, {"run": config["run"], "confidence": config["confidence"], "rows": rows})
-    return {"file": str(target.relative_to(out))}
+    return {"file": layout.relative(target)}
 
 
-def _realizable_rows(net, preset_name: str, config: dict[str, Any], state_sets: dict[str, Any]) -> list[dict]:
+def _realizable_rows(net, preset_name: str, config: dict[str, Any], inputs: dict[str, str] | None,
+                     state_sets: dict[str, Any]) -> list[dict]:
     """Per property (file order): the rate over realizable states and the certified fractions."""
     from safenav.preset import get_preset
     from safenav_recipes.verification import certify as C
@@ -296,8 +372,10 @@ def _realizable_rows(net, preset_name: str, config: dict[str, Any], state_sets: 
 
     if preset_name not in state_sets:
         preset = get_preset(preset_name)
-        pres = [R.Precondition.of(p, preset) for p in load_properties()]
-        state_sets[preset_name] = R.sample_states(R.StateSampler(config["rooms"], preset), pres, R.SampleConfig(
+        pres = [R.Precondition.of(p, preset) for p in load_properties(_property_file(config, inputs))]
+        robot = _robot(config, inputs)
+        sampler = R.StateSampler(_rooms(config, inputs), preset, **({} if robot is None else {"robot": robot}))
+        state_sets[preset_name] = R.sample_states(sampler, pres, R.SampleConfig(
             target=config["realizable_states"], seed=config["realizable_seed"]))
     state_set = state_sets[preset_name]
     out = []
@@ -327,7 +405,7 @@ def _finite(v):
 # -- report ---------------------------------------------------------------------
 
 
-def report_step(config: dict[str, Any], out: Path) -> dict[str, Any]:
+def report_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
     from .report import write_report
 
     return write_report(out, config["profile"])

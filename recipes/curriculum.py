@@ -5,7 +5,7 @@ in the same format and passes its path. File format:
 
     name = "mine"
     [[stages]]
-    room = "baseEnv"      # a shipped room name or a room .toml path
+    room = "baseEnv"      # a shipped room name or a room .toml path (relative to this file's folder)
     steps = 1_002_000     # budget at the paper profile; a multiple of frames_per_batch
     freeze = []           # 0-based hidden layers frozen during this stage
     freeze_critic = true  # optional: freeze the critic's same layers too (default: the run's freeze_critic)
@@ -91,6 +91,44 @@ def curriculum_path(method_or_path: str) -> Path | Traversable:
                           "(or a curriculum .toml file)")
 
 
+def resolve_room(room: str, curriculum: Path | Traversable) -> str:
+    """A stage's room as a name or a path to open: a relative room path names a file beside the curriculum.
+
+    A path that does not exist there is taken as given (relative to the working folder, as before
+    curricula could name rooms beside them)."""
+    p = Path(room)
+    if p.suffix != ".toml" or p.is_absolute() or not isinstance(curriculum, Path):
+        return room
+    beside = curriculum.parent / p
+    return str(beside) if beside.is_file() else room
+
+
+def _read(path: Path | Traversable) -> dict:
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CurriculumError(f"{path}: curriculum file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise CurriculumError(f"{path}: not valid TOML: {e}") from None
+    stages_raw = raw.get("stages")
+    if not isinstance(stages_raw, list) or not stages_raw or not all(isinstance(s, dict) for s in stages_raw):
+        raise CurriculumError(f"{path}: needs at least one [[stages]] table")
+    return raw
+
+
+def curriculum_name(method_or_path: str) -> str:
+    """The name a curriculum gives itself (its file's stem where it names none), without loading its rooms."""
+    path = curriculum_path(method_or_path)
+    return str(_read(path).get("name", path.stem))
+
+
+def curriculum_rooms(method_or_path: str) -> list[str]:
+    """The rooms of a curriculum's stages, in order, as names or paths to open (see `resolve_room`)."""
+    path = curriculum_path(method_or_path)
+    return [resolve_room(s["room"], path) if isinstance(s.get("room"), str) else s.get("room")
+            for s in _read(path)["stages"]]
+
+
 def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int, n_hidden: int) -> Curriculum:
     """Read, scale and check a curriculum; every error names the file and the stage."""
     # Imported here, not at module level: the train options' --help stays light.
@@ -99,15 +137,8 @@ def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int,
     if profile not in PROFILES:
         raise CurriculumError(f"unknown profile {profile!r}; known profiles: {list(PROFILES)}")
     path = curriculum_path(method_or_path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise CurriculumError(f"{path}: curriculum file not found") from None
-    except tomllib.TOMLDecodeError as e:
-        raise CurriculumError(f"{path}: not valid TOML: {e}") from None
-    stages_raw = raw.get("stages")
-    if not isinstance(stages_raw, list) or not stages_raw:
-        raise CurriculumError(f"{path}: needs at least one [[stages]] table")
+    raw = _read(path)
+    stages_raw = raw["stages"]
     stages = []
     for i, s in enumerate(stages_raw):
         where = f"{path}: stage {i}"
@@ -118,6 +149,7 @@ def load_curriculum(method_or_path: str, *, profile: str, frames_per_batch: int,
         room, steps, frz = s.get("room"), s.get("steps"), s.get("freeze", [])
         if not isinstance(room, str):
             raise CurriculumError(f"{where}: 'room' must be a room name")
+        room = resolve_room(room, path)
         try:
             get_room(room)
         except RoomFileError as e:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .atomic import write_json
+from .records import without_defaults
 from .run_lock import hold_folder
 
 if TYPE_CHECKING:
@@ -36,15 +37,15 @@ if TYPE_CHECKING:
 N_BEST = 5
 """Best checkpoints kept of the last stage."""
 
-HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
-"""Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
-
 _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
 
 
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
-    """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum."""
-    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in HASH_NEUTRAL and HASH_NEUTRAL[k] == v)}
+    """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum.
+
+    Fields added after runs were committed stay out at their defaults (safenav_recipes.records), so old
+    runs keep their hashes."""
+    d = without_defaults({k: v for k, v in asdict(cfg).items() if k != "out"}, "run")
     d["curriculum"] = curriculum.as_dict()
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 

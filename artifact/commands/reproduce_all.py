@@ -3,9 +3,21 @@
 Trains 3 methods x 3 seeds, evaluates each in the six test rooms, verifies each,
 then writes tables/, figures/, REPORT.md and manifest.json under --out (default
 runs/reproduce/<profile>, a work folder: the committed results/<profile> is the
-reference and is not written). Steps are cached in the output folder: a rerun
-skips finished steps, an interrupted run resumes, a changed configuration reruns
-only what depends on it.
+reference and is not written). --profile names a built-in profile or a profile
+file (FILE.toml: a study of your own; see the README's "Extending").
+
+Steps are cached in the output folder: a rerun skips finished steps, an
+interrupted run resumes. A step's key covers its configuration and the content of
+every data file it reads (curriculum, rooms, property file, robot files, the
+authors' networks), so a changed setting or file reruns exactly the steps that
+read it and those after them; --plan says which and why, running nothing. Steps
+recorded before keys covered files are kept while the shipped files they read
+are as they were then, and rerun when one of them has changed.
+
+Code is not part of a key, so that a change that keeps every result does not
+recompute days of training: steps made by another code version are reused, and
+the command says so before it runs (how many, which version, which code files
+differ when git can tell). --rerun-changed-code computes them again.
 
 At the end the outputs are compared with the reference (default results/<profile>,
 when present) as `artifact compare` does: weights, episodes, verification results
@@ -34,7 +46,7 @@ def add_parser(sub, name: str) -> None:
     p = sub.add_parser(name, help="run the whole pipeline: train, evaluate, verify, report", description=__doc__)
     listed = "; ".join(f"{key} ({p.description})" if p.description else key for key, p in PROFILES.items())
     p.add_argument("--profile", default="paper", metavar="PROFILE",
-                   help=f"which scale of the pipeline to run (default: paper): {listed}".replace("%", "%%"))
+                   help=f"a built-in profile or a profile file FILE.toml (default: paper): {listed}".replace("%", "%%"))
     p.add_argument("--jobs", type=int, default=2, help="steps run at once (default: 2, this machine's cores)")
     p.add_argument("--out", default=None,
                    help="output folder (default: runs/reproduce/<profile>; results/<profile> refreshes the reference)")
@@ -46,7 +58,11 @@ def add_parser(sub, name: str) -> None:
                         "(default: there, matching tables suffice; see `artifact compare --help`)")
     p.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="local processes, or Ray tasks for training/evaluation/verification (RAY_ADDRESS)")
-    p.add_argument("--dry-run", action="store_true", help="list the steps that would run, run nothing")
+    p.add_argument("--plan", "--dry-run", dest="plan", action="store_true",
+                   help="list every step: whether it would run and why, and which were made by other code; run nothing")
+    p.add_argument("--rerun-changed-code", action="store_true",
+                   help="also compute again the steps whose records another code version made (default: reuse them "
+                        "and say so)")
     p.add_argument("--json", action="store_true", help="print the final manifest and the comparison as JSON")
     p.set_defaults(func=run)
 
@@ -61,23 +77,32 @@ def run(args: argparse.Namespace) -> int:
     out = check_out_folder(Path(args.out or Path("runs") / "reproduce" / profile.name))
     reference = _reference(args, profile.name, out)
     # One pipeline per folder; its training steps lock their own run folders below it.
-    with contextlib.nullcontext() if args.dry_run else hold_folder(out):
+    with contextlib.nullcontext() if args.plan else hold_folder(out):
         return _run(args, profile, out, reference)
 
 
 def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -> int:
-    from safenav_artifact.pipeline import Pipeline, code_version, machine
+    from safenav_artifact.layout import ResultsDir
+    from safenav_artifact.pipeline import Pipeline, code_version, machine, short_version
     from safenav_artifact.steps import build_steps
     from safenav_recipes.atomic import write_json
+    from safenav_recipes.records import SCHEMA
 
-    manifest_path = out / "manifest.json"
+    manifest_path = ResultsDir(out).manifest
     _check_held_results(out, manifest_path, profile.name)
     pipeline = Pipeline(build_steps(profile), out)
-    pending = pipeline.pending()
-    if args.dry_run:
-        for sid in pipeline.order():
-            print(f"{'run ' if sid in pending else 'skip'}  {sid}")
+    plan = pipeline.plan(args.rerun_changed_code)
+    pending = [p.id for p in plan if p.run]
+    other = _other_code(plan, args.rerun_changed_code)
+    if args.plan:
+        for p in plan:
+            mark = f"  ({p.reason})" if p.run else (f"  (made by {short_version(p.other_code)})" if p.other_code else "")
+            print(f"{'run ' if p.run else 'skip'}  {p.id}{mark}")
+        for line in other:
+            print(line)
         return 0
+    for line in other:
+        print(line, file=sys.stderr, flush=True)
     print(f"{len(pending)} of {len(pipeline.steps)} steps to run under {out} ({args.executor}, {args.jobs} jobs)",
           file=sys.stderr, flush=True)
     if not pending:
@@ -85,7 +110,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
               file=sys.stderr, flush=True)
 
     started = time.time()
-    manifest = {"profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
+    manifest = {"schema": SCHEMA, "profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
                 "status": "incomplete", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     write_json(manifest_path, manifest)
     records = _run_steps(args, pipeline, pending)
@@ -98,6 +123,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         "total_step_seconds": round(sum(rec["seconds"] for rec in records.values()), 1),
         "seeds": {"train": list(profile.train_seeds), "eval": list(profile.eval_seeds)},
         "code_versions": sorted({rec["code_version"] for rec in records.values()}),
+        "steps_by_other_code": _count_other(plan),
     })
     write_json(manifest_path, manifest)
     # The report reads the manifest's step times; regenerate it now that they are final.
@@ -111,7 +137,42 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         print(f"comparing {out} with the reference {reference}", file=sys.stderr, flush=True)
         comparison = compare_folders(reference, out, exact=args.exact)
     _print_outcome(args, profile.name, out, manifest, comparison)
+    if other:
+        reused = sum(_count_other(plan).values())
+        print(f"note: {reused} of the {len(pipeline.steps)} steps' results were made by other code than this "
+              "(listed before the run); --rerun-changed-code computes them again", file=sys.stderr)
     return 0 if comparison is None or comparison.ok else EXIT_FAILED
+
+
+def _count_other(plan) -> dict[str, int]:
+    """Code version -> how many reused steps it made (those made by the code here not counted)."""
+    counts: dict[str, int] = {}
+    for p in plan:
+        if p.other_code is not None and not p.run:
+            counts[p.other_code] = counts.get(p.other_code, 0) + 1
+    return counts
+
+
+def _other_code(plan, rerun: bool) -> list[str]:
+    """Lines saying which finished steps other code made, and which of the code's files differ."""
+    from safenav_artifact.pipeline import code_difference, code_version, describe_files, short_version
+
+    counts: dict[str, int] = {}
+    for p in plan:
+        if p.other_code is not None:
+            counts[p.other_code] = counts.get(p.other_code, 0) + 1
+    if not counts:
+        return []
+    what = "computed again (--rerun-changed-code)" if rerun else \
+        "reused as they are (--rerun-changed-code computes them again)"
+    lines = [f"{sum(counts.values())} of {len(plan)} steps were made by other code than this "
+             f"({short_version(code_version())}); they are {what}:"]
+    for version, n in sorted(counts.items(), key=lambda kv: -kv[1]):
+        diff = code_difference(version)
+        files = f"code files that differ: {describe_files(diff['files'])}" if diff["files"] is not None else ""
+        note = "; ".join(x for x in (files, diff["note"]) if x)
+        lines.append(f"  {n} step{'s' if n != 1 else ''} by {short_version(version)}: {note}")
+    return lines
 
 
 def _check_held_results(out: Path, manifest_path: Path, profile: str) -> None:
@@ -149,7 +210,8 @@ def _run_steps(args: argparse.Namespace, pipeline, pending) -> dict | None:
         bar.write(f"{sid}: {what}")
 
     try:
-        records = pipeline.run(jobs=args.jobs, executor=args.executor, progress=progress)
+        records = pipeline.run(jobs=args.jobs, executor=args.executor, progress=progress,
+                               rerun_changed_code=args.rerun_changed_code)
     except StepFailed as e:
         bar.close()
         print(f"error: {e}\n{e.details}", file=sys.stderr)

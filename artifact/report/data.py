@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 
 from safenav_recipes.run_dir import RunDir
 
-from ..steps import run_name
+from ..layout import run_name
 
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
 
