@@ -12,9 +12,7 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from safenav_recipes.run_dir import RunDir
-
-from ..layout import run_name
+from ..layout import REFERENCE_METHODS, ResultsDir, reference_run, run_name
 
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
 
@@ -67,26 +65,28 @@ class FolderResults:
 
 def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
     out = Path(out)
+    layout = ResultsDir(out)
     runs = [run_name(m, s) for m in profile["methods"] for s in profile["train_seeds"]]
     return FolderResults(
         out=out, profile=profile,
-        curves={run: read_metrics(RunDir(out / "runs" / run).metrics) for run in runs},
+        curves={run: read_metrics(layout.run(run).metrics) for run in runs},
         evals={run: read_eval_summary(out, run) for run in runs},
         verify={run: _verify_rows(out, run) for run in runs},
-        records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
+        records=[json.loads(p.read_text()) for p in layout.records()],
         reference=_reference(out),
     )
 
 
 def read_eval_summary(out: Path, run: str) -> dict[str, dict[str, Any]]:
     """eval/<run>/summary.json's rows by room."""
-    return {row["room"]: row for row in json.loads((Path(out) / "eval" / run / "summary.json").read_text())["summary"]}
+    return {row["room"]: row for row in json.loads(ResultsDir(out).eval_summary(run).read_text())["summary"]}
 
 
 def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
     """verify/<run>.json rows, with the realizable-state rates of verify/<run>-states.json merged in."""
-    rows = json.loads((out / "verify" / f"{run}.json").read_text())["rows"]
-    states = out / "verify" / f"{run}-states.json"
+    layout = ResultsDir(out)
+    rows = json.loads(layout.verify(run).read_text())["rows"]
+    states = layout.states(run)
     if states.exists():
         extra = {(r["model"], r["property"]): r for r in json.loads(states.read_text())["rows"]}
         rows = [{**r, **{k: v for k, v in extra.get((r["model"], r["property"]), {}).items()
@@ -96,11 +96,12 @@ def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
 
 def _reference(out: Path) -> dict[str, dict[str, Any]]:
     found = {}
-    for m in ("e2e", "tol", "ft"):
-        summary, verify = out / "eval" / f"authors-{m}" / "summary.json", out / "verify" / f"authors-{m}.json"
+    layout = ResultsDir(out)
+    for m in REFERENCE_METHODS:
+        summary, verify = layout.eval_summary(reference_run(m)), layout.verify(reference_run(m))
         if summary.exists() and verify.exists():
             found[m] = {"evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
-                        "verify": _verify_rows(out, f"authors-{m}")}
+                        "verify": _verify_rows(out, reference_run(m))}
     return found if len(found) == 3 else {}
 
 
@@ -113,7 +114,7 @@ def read_metrics(path: Path) -> dict[str, np.ndarray]:
 
 def episode_collisions(out: Path, run: str, rooms: list[str]) -> np.ndarray:
     """eval/<run>/episodes.parquet as 0/1 collisions, ordered by (room, seed, episode) so that runs line up."""
-    t = pq.read_table(Path(out) / "eval" / run / "episodes.parquet",
+    t = pq.read_table(ResultsDir(out).episodes(run),
                       columns=["room", "seed", "episode", "outcome"]).to_pylist()
     rows = sorted((r for r in t if r["room"] in rooms), key=lambda r: (rooms.index(r["room"]), r["seed"], r["episode"]))
     return np.array([r["outcome"] == "collision" for r in rows], float)

@@ -14,26 +14,19 @@ from typing import Any
 
 from safenav_recipes.atomic import write_json
 
+from ..layout import REFERENCE_METHODS as METHODS
+from ..layout import ResultsDir
+from ..layout import reference_model as policy_name  # noqa: F401 (the name this module gave it)
+from ..layout import reference_run as run_name
 from . import claims as rules
 from .data import episode_collisions
 from .statistics import paired_episode_diff
 
-METHODS = ("e2e", "tol", "ft")
 CLAIMS_FILE = "authors_claims.json"
 
 
-def run_name(method: str) -> str:
-    """The results-folder name of the authors' network for `method`, e.g. "authors-tol"."""
-    return f"authors-{method}"
-
-
-def policy_name(method: str) -> str:
-    """The name `artifact evaluate` and `artifact verify --model` take, e.g. "authors:tol"."""
-    return f"authors:{method}"
-
-
 def present(out: Path) -> bool:
-    return all((Path(out) / "eval" / run_name(m) / "episodes.parquet").exists() for m in METHODS)
+    return all(ResultsDir(out).episodes(run_name(m)).exists() for m in METHODS)
 
 
 def measure_reference_claims(out: Path, unseen: list[str]) -> list[dict[str, Any]]:

@@ -1,0 +1,260 @@
+"""Studies from files: a profile file names its curricula, rooms and property file, and a step reruns exactly
+when a file it reads changes (real trainings, evaluations, verifications and reports, at a tiny scale)."""
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from safenav_artifact.cli import main
+from safenav_artifact.inputs import digest, legacy_inputs, shipped_inputs
+from safenav_artifact.profiles import PROFILES, ProfileError, load_profile
+from safenav_artifact.steps import build_steps
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TINY = '''base = "quick"
+name = "study"
+train_profile = "paper"
+methods = ["curricula/e2e.toml", "curricula/tol.toml", "curricula/ft.toml"]
+train_seeds = [0]
+eval_rooms = ["finalEnv", "rooms/envTest1.toml"]
+eval_seeds = [0]
+eval_episodes = 2
+verify_models = 1
+verify_half_width = 0.05
+verify_confidence = 0.9
+bracket_boxes = 8
+realizable_states = 20
+certify_states = 2
+properties = "properties/theta.toml"
+'''
+
+CURRICULA = {
+    "e2e": '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = []\n',
+    # Budgets of one PPO update a stage, as written (train_profile "paper" keeps them).
+    "tol": '[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = []\n'
+           '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = [0, 1]\n',
+    "ft": '[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = []\n'
+          '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = []\n',
+}
+
+
+def _study(folder: Path) -> Path:
+    """A study of the paper's three methods with its own curriculum, room and property files (copies)."""
+    for d in ("curricula", "rooms", "properties"):
+        (folder / d).mkdir(parents=True, exist_ok=True)
+    for name, text in CURRICULA.items():
+        (folder / "curricula" / f"{name}.toml").write_text(f'name = "{name}"\n' + text)
+    shutil.copy(ROOT / "envs" / "rooms" / "envTest1.toml", folder / "rooms" / "envTest1.toml")
+    shutil.copy(ROOT / "recipes" / "verification" / "properties" / "theta.toml", folder / "properties" / "theta.toml")
+    (folder / "study.toml").write_text(TINY)
+    return folder / "study.toml"
+
+
+def _plan(profile: Path | str, out: Path, capsys, *extra: str) -> dict[str, str]:
+    """Step id -> "run (why)" or "skip", as `reproduce-all --plan` prints them."""
+    assert main(["reproduce-all", "--profile", str(profile), "--out", str(out), "--plan", *extra]) == 0
+    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith(("run ", "skip "))]
+    return {x.split()[1]: x.split(None, 2)[0] + (" " + x.split(None, 2)[2] if len(x.split(None, 2)) > 2 else "")
+            for x in lines}
+
+
+def _runs(plan: dict[str, str]) -> set[str]:
+    return {sid for sid, what in plan.items() if what.startswith("run")}
+
+
+def _edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, (path, old)
+    path.write_text(text.replace(old, new, 1))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A study whose pipeline has run once to the end (3 trainings, 3 x 3 test steps, the report)."""
+    home = tmp_path_factory.mktemp("study")
+    profile = _study(home)
+    out = home / "out"
+    assert main(["reproduce-all", "--profile", str(profile), "--out", str(out), "--jobs", "1", "--no-compare"]) == 0
+    return home, profile, out
+
+
+def test_a_study_from_files_names_its_runs_and_rooms_by_name(finished):
+    home, profile, out = finished
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["profile"]["methods"] == ["e2e", "tol", "ft"] and manifest["profile"]["properties"] == "theta"
+    assert "files" not in manifest["profile"]
+    for run in ("e2e-s0", "tol-s0", "ft-s0"):
+        rooms = [r["room"] for r in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]]
+        assert sorted(rooms) == ["envTest1", "finalEnv"]
+    # The records hold the files' labels and hashes, never their paths.
+    for rec in out.glob("steps/**/*.json"):
+        text = rec.read_text()
+        assert str(home) not in text and str(home.resolve()) not in text, rec
+    train = json.loads((out / "steps" / "train" / "tol-s0.json").read_text())
+    assert train["schema"] == 2 and set(train["inputs"]) == {"curriculum:tol", "room:baseEnv", "room:finalEnv",
+                                                             "robot:rb_kairos/rb_kairos.urdf"}
+    assert train["inputs"]["curriculum:tol"] == digest(home / "curricula" / "tol.toml")
+
+
+def test_an_edited_curriculum_reruns_its_method_and_the_report_only(finished, capsys):
+    """The stale-results case: ToL's last stage freezes one more layer; E2E and FT are not touched."""
+    home, profile, out = finished
+    assert _runs(_plan(profile, out, capsys)) == set(), "a finished study had steps to run"
+    tol = home / "curricula" / "tol.toml"
+    _edit(tol, "freeze = [0, 1]", "freeze = [0, 1, 2]")
+    plan = _plan(profile, out, capsys)
+    assert _runs(plan) == {"train/tol-s0", "evaluate/tol-s0", "verify/tol-s0", "states/tol-s0", "report"}
+    assert plan["train/tol-s0"] == "run (input changed: curriculum:tol)"
+    before = {p: p.read_bytes() for p in out.glob("steps/**/*.json")}
+    assert main(["reproduce-all", "--profile", str(profile), "--out", str(out), "--jobs", "1", "--no-compare"]) == 0
+    err = capsys.readouterr().err
+    assert "5 of 13 steps to run" in err
+    changed = {p.relative_to(out / "steps").as_posix() for p in before if p.read_bytes() != before[p]}
+    assert changed == {"train/tol-s0.json", "evaluate/tol-s0.json", "verify/tol-s0.json", "states/tol-s0.json",
+                       "report.json"}
+    config = json.loads((out / "runs" / "tol-s0" / "config.json").read_text())
+    assert config["curriculum"]["stages"][1]["freeze"] == [0, 1, 2]
+    assert _runs(_plan(profile, out, capsys)) == set()
+
+
+def test_an_edited_room_or_property_file_reruns_what_reads_it(finished, capsys, tmp_path):
+    home, profile, out = finished
+    # Plans only, on a copy of the finished folder's records: nothing runs.
+    work = tmp_path / "records"
+    shutil.copytree(out / "steps", work / "steps")
+    shutil.copy(out / "manifest.json", work / "manifest.json")
+    study = tmp_path / "study"
+    shutil.copytree(home, study, ignore=shutil.ignore_patterns("out"))
+    new = study / "study.toml"
+    assert _runs(_plan(new, work, capsys)) == set(), "the same files in another folder reran steps"
+    # A comment or the file's layout is not its content.
+    room = study / "rooms" / "envTest1.toml"
+    room.write_text("# my copy of the first unseen room\n" + room.read_text())
+    assert _runs(_plan(new, work, capsys)) == set()
+    _edit(room, "height = 5.0\n", "height = 4.0\n")
+    tests = {f"{k}/{m}-s0" for k in ("evaluate", "states") for m in ("e2e", "tol", "ft")}
+    assert _runs(_plan(new, work, capsys)) == tests | {"report"}
+    room.write_text((home / "rooms" / "envTest1.toml").read_text())
+    _edit(study / "properties" / "theta.toml", "threshold = 0.25", "threshold = 0.3")
+    assert _runs(_plan(new, work, capsys)) == {f"{k}/{m}-s0" for k in ("verify", "states") for m in ("e2e", "tol", "ft")
+                                               } | {"report"}
+    # A profile field reruns the steps that take it: more episodes, the evaluations.
+    _edit(new, "eval_episodes = 2", "eval_episodes = 3")
+    plan = _plan(new, work, capsys)
+    assert {s for s in _runs(plan) if s.startswith("evaluate/")} == {f"evaluate/{m}-s0" for m in ("e2e", "tol", "ft")}
+    assert not {s for s in _runs(plan) if s.startswith("train/")}
+    assert plan["evaluate/e2e-s0"] == "run (configuration changed (episodes: 2 -> 3))"
+
+
+# -- records made before input hashes ----------------------------------------------
+
+
+def _records_of(folder: Path, to: Path) -> Path:
+    """A copy of a results folder's step records and manifest: all that a plan reads."""
+    shutil.copytree(folder / "steps", to / "steps")
+    shutil.copy(folder / "manifest.json", to / "manifest.json")
+    return to
+
+
+@pytest.mark.parametrize("name", ["quick", "paper", "paper-normalised", "released", "authors"])
+def test_the_committed_results_are_finished_for_this_code(name, tmp_path, capsys):
+    """Their records hold no input hashes: they stay valid while the shipped files are as they were."""
+    work = _records_of(ROOT / "results" / name, tmp_path / name)
+    plan = _plan(name, work, capsys)
+    assert _runs(plan) == set(), {s: w for s, w in plan.items() if w != "skip"}
+    assert len(plan) == len(build_steps(PROFILES[name]))
+
+
+def test_an_old_record_reruns_when_a_file_it_read_has_changed_since(tmp_path, capsys):
+    """A folder made before input hashes (results/quick), a profile with its own copy of tol.toml."""
+    work = _records_of(ROOT / "results" / "quick", tmp_path / "quick")
+    (tmp_path / "mine").mkdir()
+    tol = tmp_path / "mine" / "tol.toml"
+    shutil.copy(ROOT / "recipes" / "curricula" / "tol.toml", tol)
+    profile = tmp_path / "quick.toml"
+    profile.write_text('base = "quick"\nmethods = ["e2e", "mine/tol.toml", "ft"]\n')
+    assert load_profile(profile).as_dict() == PROFILES["quick"].as_dict()
+    assert _runs(_plan(profile, work, capsys)) == set(), "the same content as the shipped file reran"
+    _edit(tol, "freeze = [0, 1]", "freeze = [0, 1, 2]")
+    plan = _plan(profile, work, capsys)
+    tol_steps = {f"{k}/tol-s{s}" for k in ("train", "evaluate", "verify", "states") for s in (0, 1, 2)}
+    assert _runs(plan) == tol_steps | {"report"}
+    assert plan["train/tol-s0"] == "run (input changed since it ran: curriculum:tol)"
+
+
+def test_the_frozen_hashes_are_the_shipped_files_of_the_last_code_without_input_hashes(tmp_path):
+    """legacy_inputs.json holds what the shipped files were at its commit (git), whatever they are now."""
+    doc = json.loads((ROOT / "artifact" / "legacy_inputs.json").read_text())
+    paths = {"curriculum": "recipes/curricula/{}.toml", "room": "envs/rooms/{}.toml",
+             "properties": "recipes/verification/properties/{}.toml", "robot": "envs/robots/{}"}
+    nets = {"authors-e2e": "PPO_E2E.pth", "authors-tol": "PPO_TransferLearning.pth", "authors-ft": "PPO_FineTuning.pth"}
+    assert set(legacy_inputs()) == set(shipped_inputs()), "a shipped data file is missing from the frozen list"
+    for label, frozen in legacy_inputs().items():
+        kind, name = label.split(":", 1)
+        rel = f"recipes/authors_nets/{nets[name]}" if kind == "network" else paths[kind].format(name)
+        blob = subprocess.run(["git", "show", f"{doc['commit']}:{rel}"], cwd=ROOT, capture_output=True,
+                              check=True).stdout
+        copy = tmp_path / label.replace(":", "_").replace("/", "_") / Path(rel).name
+        copy.parent.mkdir()
+        copy.write_bytes(blob)
+        assert digest(copy) == frozen, label
+
+
+# -- code made by another version --------------------------------------------------
+
+
+def test_steps_made_by_other_code_are_named_and_rerun_on_request(tmp_path, capsys):
+    work = _records_of(ROOT / "results" / "quick", tmp_path / "quick")
+    assert main(["reproduce-all", "--profile", "quick", "--out", str(work), "--plan"]) == 0
+    out = capsys.readouterr().out
+    assert "37 of 37 steps were made by other code than this" in out and "reused as they are" in out
+    assert "37 steps by b1931060:" in out and "code files that differ: " in out
+    assert "skip  train/tol-s0  (made by b1931060)" in out
+    plan = _plan("quick", work, capsys, "--rerun-changed-code")
+    assert len(_runs(plan)) == 37 and plan["train/e2e-s0"] == "run (made by other code (b1931060))"
+
+
+# -- malformed profile files ---------------------------------------------------------
+
+
+BAD = [
+    ("unknown-field", 'base = "quick"\nepisodes = 3\n', "field 'episodes': unknown field"),
+    ("wrong-type", 'base = "quick"\ntrain_seeds = [0, "one"]\n', "field 'train_seeds': must be an integer >= 0"),
+    ("repeated", 'base = "quick"\neval_seeds = [1, 1]\n', "field 'eval_seeds': lists 1 twice"),
+    ("no-base", 'methods = ["e2e"]\n', "field 'train_profile': missing"),
+    ("unknown-base", 'base = "huge"\n', "field 'base': unknown profile 'huge'"),
+    ("self-base", 'base = "self-base.toml"\n', "field 'base': "),
+    ("unknown-method", 'base = "quick"\nmethods = ["e2e", "slow"]\n', "field 'methods': unknown curriculum 'slow'"),
+    ("missing-curriculum", 'base = "quick"\nmethods = ["none.toml"]\n', "field 'methods': "),
+    ("bad-curriculum", 'base = "quick"\nmethods = ["bad-stage.toml"]\n', "field 'methods': "),
+    ("unknown-room", 'base = "quick"\neval_rooms = ["finalEnv", "attic"]\n', "field 'eval_rooms': unknown room 'attic'"),
+    ("bad-room", 'base = "quick"\neval_rooms = ["bad-room.toml"]\n', "field 'eval_rooms': "),
+    ("unknown-robot", 'base = "quick"\nrobot = "hoverboard"\n', "field 'robot': unknown robot 'hoverboard'"),
+    ("missing-properties", 'base = "quick"\nproperties = "none.toml"\n', "field 'properties': "),
+    ("half-width", 'base = "quick"\nverify_half_width = 0.7\n', "field 'verify_half_width': must be a number in"),
+    ("models", 'base = "quick"\nverify_models = 6\n', "field 'verify_models': must be at most 5"),
+    ("preset", 'base = "quick"\npreset = "moon"\n', "field 'preset': unknown preset 'moon'"),
+    ("twice-named", 'base = "quick"\nmethods = ["tol", "copy-of-tol.toml"]\n', "field 'methods': "),
+    ("curricula-method", 'base = "quick"\n[curricula]\nslow = "tol"\n', "field 'curricula': 'slow' is not one of"),
+    ("not-toml", 'base = "quick"\nmethods = [\n', "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("case,text,message", BAD, ids=[b[0] for b in BAD])
+def test_a_malformed_profile_file_is_refused_before_anything_runs(case, text, message, tmp_path, capsys):
+    (tmp_path / "bad-stage.toml").write_text('[[stages]]\nroom = "finalEnv"\nsteps = 0\n')
+    (tmp_path / "bad-room.toml").write_text('name = "bad"\n[walls]\ninterior = [-1.0, 4.0]\n')
+    (tmp_path / "copy-of-tol.toml").write_text((ROOT / "recipes" / "curricula" / "tol.toml").read_text())
+    profile = tmp_path / f"{case}.toml"
+    profile.write_text(text)
+    out = tmp_path / "out"
+    assert main(["reproduce-all", "--profile", str(profile), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {profile}") and message in err, err
+    assert not out.exists(), "a malformed profile left a folder behind"
+    with pytest.raises(ProfileError):
+        load_profile(profile)
