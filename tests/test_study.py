@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from safenav_artifact.cli import main
-from safenav_artifact.inputs import digest, legacy_inputs, shipped_inputs
+from safenav_artifact.inputs import digest, legacy_inputs, shipped_input, shipped_inputs
+from safenav_artifact.pipeline import Pipeline
 from safenav_artifact.profiles import PROFILES, ProfileError, load_profile
 from safenav_artifact.steps import build_steps
 
@@ -258,3 +259,79 @@ def test_a_malformed_profile_file_is_refused_before_anything_runs(case, text, me
     assert not out.exists(), "a malformed profile left a folder behind"
     with pytest.raises(ProfileError):
         load_profile(profile)
+
+
+# -- one rule for what records leave out; one layout --------------------------------
+
+
+@pytest.mark.parametrize("name", ["quick", "paper", "paper-normalised", "released", "authors"])
+def test_the_built_in_profile_files_are_the_profiles_the_committed_results_record(name):
+    manifest = json.loads((ROOT / "results" / name / "manifest.json").read_text())
+    assert json.loads(json.dumps(PROFILES[name].as_dict())) == manifest["profile"]
+    report = json.loads((ROOT / "results" / name / "steps" / "report.json").read_text())
+    assert report["config"]["profile"] == manifest["profile"]
+
+
+def test_added_fields_stay_out_of_records_at_their_defaults():
+    from dataclasses import replace
+
+    from safenav_recipes.records import FIELDS, SCHEMA, with_defaults, without_defaults
+
+    quick = PROFILES["quick"]
+    assert max(f.schema for f in FIELDS) <= SCHEMA
+    for field in ("robot", "properties", "preset", "learner", "reference_policies", "curricula"):
+        assert field not in quick.as_dict()
+    mine = replace(quick, robot="rb_kairos", properties="theta")  # named, though each is the default's
+    assert mine.as_dict() == {**quick.as_dict(), "robot": "rb_kairos", "properties": "theta"}
+    assert with_defaults(quick.as_dict(), "profile")["robot"] is None
+    # A value read back from JSON (a list) is the default as much as the tuple is.
+    assert without_defaults({"curricula": [], "name": "x"}, "profile") == {"name": "x"}
+    steps = {s.id: s.config for s in build_steps(mine)}
+    assert steps["train/tol-s0"]["robot"] == "rb_kairos" and steps["evaluate/tol-s0"]["robot"] == "rb_kairos"
+    assert steps["verify/tol-s0"]["properties"] == "theta" and "robot" not in steps["verify/tol-s0"]
+    assert not any("robot" in c or "properties" in c for c in (s.config for s in build_steps(quick)))
+
+
+def test_the_layout_names_every_file_the_steps_write(finished):
+    from safenav_artifact.layout import ResultsDir, parse_run_name, reference_run, run_name
+
+    out = ResultsDir(finished[2])
+    assert parse_run_name(run_name("tol", 2)) == ("tol", 2) and parse_run_name(reference_run("ft")) == ("authors-ft", 0)
+    for run in ("e2e-s0", "tol-s0", "ft-s0"):
+        for path in (out.eval_summary(run), out.episodes(run), out.verify(run), out.states(run), out.run(run).done):
+            assert path.is_file(), path
+    assert {p.relative_to(out.steps).as_posix() for p in out.records()} == {
+        f"{k}/{m}-s0.json" for k in ("train", "evaluate", "verify", "states") for m in ("e2e", "tol", "ft")
+    } | {"report.json"}
+    assert out.manifest.is_file() and out.report.is_file() and out.table("claims.json").is_file()
+
+
+def test_a_curriculum_names_rooms_beside_it_and_a_robot_folder_is_an_input(tmp_path):
+    from safenav_recipes.curriculum import load_curriculum
+
+    (tmp_path / "rooms").mkdir()
+    shutil.copy(ROOT / "envs" / "rooms" / "baseEnv.toml", tmp_path / "rooms" / "start.toml")
+    _edit(tmp_path / "rooms" / "start.toml", 'name = "baseEnv"', 'name = "start"')
+    (tmp_path / "slow.toml").write_text('name = "slow"\n[[stages]]\nroom = "rooms/start.toml"\nsteps = 6000\n'
+                                        '[[stages]]\nroom = "finalEnv"\nsteps = 6000\n')
+    cur = load_curriculum(str(tmp_path / "slow.toml"), profile="paper", frames_per_batch=6000, n_hidden=3)
+    assert cur.stages[0].room == str(tmp_path / "rooms" / "start.toml")
+    shutil.copytree(ROOT / "envs" / "robots" / "rb_kairos", tmp_path / "robots" / "mini",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    profile = tmp_path / "study.toml"
+    profile.write_text('base = "quick"\nmethods = ["e2e", "slow.toml"]\nrobot = "robots/mini"\n')
+    study = load_profile(profile)
+    assert study.methods == ("e2e", "slow") and study.robot == "mini"
+    steps = {s.id: s for s in build_steps(study)}
+    assert dict(steps["train/slow-s0"].inputs) == {
+        "curriculum:slow": str(tmp_path / "slow.toml"), "room:start": str(tmp_path / "rooms" / "start.toml"),
+        "room:finalEnv": shipped_input("room", "finalEnv")[1],
+        "robot:mini/rb_kairos.urdf": str(tmp_path / "robots" / "mini" / "rb_kairos.urdf")}
+    assert "robot:mini/rb_kairos.urdf" in dict(steps["evaluate/e2e-s0"].inputs)
+    assert not any(k.startswith("robot:") for k in dict(steps["verify/e2e-s0"].inputs))
+    keys = Pipeline(list(steps.values()), tmp_path / "out").keys
+    _edit(tmp_path / "robots" / "mini" / "rb_kairos.urdf", "<robot", "<robot ")
+    changed = {k for k, v in Pipeline(build_steps(study), tmp_path / "out").keys.items() if keys[k] != v}
+    assert {k for k in changed if not k.startswith("verify/")} == {
+        f"{k}/{m}-s{s}" for k in ("train", "evaluate", "states") for m in ("e2e", "slow") for s in (0, 1, 2)
+    } | {"report"}

@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from safenav_recipes.run_lock import check_out_folder, hold_folder
 
     profile = get_profile(args.profile)
+    _check_robot(profile, args.plan)
     if args.jobs < 1:
         raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
     out = check_out_folder(Path(args.out or Path("runs") / "reproduce" / profile.name))
@@ -173,6 +174,21 @@ def _other_code(plan, rerun: bool) -> list[str]:
         note = "; ".join(x for x in (files, diff["note"]) if x)
         lines.append(f"  {n} step{'s' if n != 1 else ''} by {short_version(version)}: {note}")
     return lines
+
+
+def _check_robot(profile, plan: bool) -> None:
+    """A profile that names a robot needs a trainer and an evaluation that take one (a plan does not)."""
+    if profile.robot is None or plan:
+        return
+    from dataclasses import fields
+
+    from safenav_recipes.evaluation import EvalConfig
+    from safenav_recipes.train_config import TrainConfig
+
+    missing = [c.__name__ for c in (TrainConfig, EvalConfig) if "robot" not in {f.name for f in fields(c)}]
+    if missing:
+        raise BadInput(f"profile {profile.name!r} names robot {profile.robot!r}, but this version's "
+                       f"{' and '.join(missing)} drive the preset's robot only")
 
 
 def _check_held_results(out: Path, manifest_path: Path, profile: str) -> None:
