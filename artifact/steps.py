@@ -366,28 +366,24 @@ def _realizable_rows(net, preset_name: str, config: dict[str, Any], inputs: dict
                      state_sets: dict[str, Any]) -> list[dict]:
     """Per property (file order): the rate over realizable states and the certified fractions."""
     from safenav.preset import get_preset
-    from safenav_recipes.verification import certify as C
-    from safenav_recipes.verification import load_properties
+    from safenav_recipes.verification import load_properties, over_states
     from safenav_recipes.verification import realizable as R
 
     if preset_name not in state_sets:
-        preset = get_preset(preset_name)
-        pres = [R.Precondition.of(p, preset) for p in load_properties(_property_file(config, inputs))]
         robot = _robot(config, inputs)
-        sampler = R.StateSampler(_rooms(config, inputs), preset, **({} if robot is None else {"robot": robot}))
-        state_sets[preset_name] = R.sample_states(sampler, pres, R.SampleConfig(
-            target=config["realizable_states"], seed=config["realizable_seed"]))
-    state_set = state_sets[preset_name]
+        sampler = R.StateSampler(_rooms(config, inputs), get_preset(preset_name),
+                                 **({} if robot is None else {"robot": robot}))
+        state_sets[preset_name] = over_states.draw(load_properties(_property_file(config, inputs)), sampler,
+                                                   R.SampleConfig(target=config["realizable_states"],
+                                                                  seed=config["realizable_seed"]))
     out = []
-    for ps, rate in zip(state_set.per_property, R.realizable_rates(net, state_set, config["confidence"]), strict=True):
-        cert = C.certify(net, ps.pre.compiled, ps.states.obs[: config["certify_states"]])
-        summary = C.certificate_summary(cert, config["confidence"])
-        tot = rate["total"]
+    for m in over_states.measure(net, state_sets[preset_name], config["confidence"], config["certify_states"]):
+        tot, summary = m.rates["total"], m.certificates
         out.append({
             "realizable": {k: tot[k] for k in ("states", "candidates", "violations", "rate", "low", "high",
                                                "argmax_rate", "forbidden_mass")},
             "realizable_rooms": {room: {k: r[k] for k in ("states", "violations", "rate")}
-                                 for room, r in rate["rooms"].items()},
+                                 for room, r in m.rates["rooms"].items()},
             "certified": {eps: c["fraction"] for eps, c in summary["certified"].items()},
             "certified_states": summary["states"],
             "radius_median": summary["radius_quantiles"]["0.5"],

@@ -353,6 +353,7 @@ def _realizable(args, net, problems, rows) -> dict:
     from safenav.preset import get_preset
     from safenav_recipes.evaluation import TEST_ROOMS
     from safenav_recipes.verification import certify as C
+    from safenav_recipes.verification import over_states
     from safenav_recipes.verification import realizable as R
 
     if args.property:
@@ -369,27 +370,24 @@ def _realizable(args, net, problems, rows) -> dict:
         raise BadInput(f"--seed must be at least 0 with --states realizable, got {args.seed}")
     preset = get_preset(args.preset)
     by_name = {p.name: p for p in V.load_properties(args.properties_file)}
-    pres = [R.Precondition.of(by_name[p.name], preset) for p in problems]
+    props = [by_name[p.name] for p in problems]
     t0 = time.perf_counter()
     sampler = R.StateSampler(args.room or list(TEST_ROOMS), preset)
     cfg = R.SampleConfig(target=args.realizable_states, max_candidates=args.max_candidates, seed=args.seed)
     with _progress("drawing realizable states") as cb:
-        state_set = R.sample_states(sampler, pres, cfg, progress=cb)
-    rates = R.realizable_rates(net, state_set, args.confidence)
-    for row, rate in zip(rows, rates, strict=True):
-        row["realizable"] = _clean(rate)
+        state_set = over_states.draw(props, sampler, cfg, progress=cb)
+    ccfg = C.CertifyConfig(method=args.bound_method)
+    with _progress("certifying radii" if args.certify_radius else "judging states") as cb:
+        measured = over_states.measure(net, state_set, args.confidence,
+                                       args.certify_states if args.certify_radius else None, ccfg, progress=cb)
     cert_seconds = 0.0
-    if args.certify_radius:
-        ccfg = C.CertifyConfig(method=args.bound_method)
-        with _progress("certifying radii") as cb:
-            for i, (row, ps) in enumerate(zip(rows, state_set.per_property, strict=True)):
-                cert = C.certify(net, ps.pre.compiled, ps.states.obs[: args.certify_states], ccfg)
-                row["certificates"] = _clean({**C.certificate_summary(cert, args.confidence),
-                                              "method": ccfg.method, "max_radius": ccfg.max_radius,
-                                              "rel_tol": ccfg.rel_tol})
-                cert_seconds += cert.seconds
-                if cb is not None:
-                    cb(i + 1, len(rows))
+    for row, m in zip(rows, measured, strict=True):
+        row["realizable"] = _clean(m.rates)
+        if m.certificates is not None:
+            row["certificates"] = _clean({**m.certificates, "method": ccfg.method, "max_radius": ccfg.max_radius,
+                                          "rel_tol": ccfg.rel_tol})
+            cert_seconds += m.certify_seconds
+    pres = [ps.pre for ps in state_set.per_property]
     info = {"kind": "realizable", "rooms": state_set.rooms, "candidates": state_set.candidates,
             "target": cfg.target, "max_candidates": cfg.max_candidates, "seed": cfg.seed,
             "sample_seconds": state_set.seconds, "certify_seconds": cert_seconds,
