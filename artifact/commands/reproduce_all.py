@@ -119,7 +119,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         return EXIT_FAILED
     manifest.update({
         "status": "complete", "wall_s_this_run": round(time.time() - started, 1),
-        "step_keys": pipeline.keys,
+        "step_keys": {sid: rec["key"] for sid, rec in records.items()},  # the records held, old or new
         "step_seconds": {sid: rec["seconds"] for sid, rec in records.items()},
         "total_step_seconds": round(sum(rec["seconds"] for rec in records.values()), 1),
         "seeds": {"train": list(profile.train_seeds), "eval": list(profile.eval_seeds)},

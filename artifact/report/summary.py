@@ -18,8 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from safenav_recipes.atomic import write_text  # noqa: E402
-from safenav_recipes.run_dir import RunDir  # noqa: E402
 
+from ..layout import ResultsDir  # noqa: E402
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2  # noqa: E402
 from .claims import finalise, ft_claim, steps_claim, success_claim, tol_claim  # noqa: E402
 from .data import FolderResults, read_eval_summary, read_metrics, run_name  # noqa: E402
@@ -72,7 +72,7 @@ def paper_values() -> dict[str, str]:
 
 
 def _load(root: Path, cond: Condition) -> dict[str, dict[str, Any]] | None:
-    path = root / cond.folder / "tables" / cond.claims_file
+    path = ResultsDir(root / cond.folder).table(cond.claims_file)
     if path.exists():
         return {c["id"]: c for c in json.loads(path.read_text())["claims"]}
     if cond.claims_file == CLAIMS_FILE:
@@ -90,12 +90,12 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     if not manifest.exists():
         return None
     profile = json.loads(manifest.read_text())["profile"]
-    seeds = [s for s in profile["train_seeds"] if RunDir(folder / "runs" / run_name("e2e", s)).is_done()]
+    seeds = [s for s in profile["train_seeds"] if ResultsDir(folder).run(run_name("e2e", s)).is_done()]
     if not seeds:
         return {}
     runs = [run_name("e2e", s) for s in seeds]
     res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
-                        curves={r: read_metrics(RunDir(folder / "runs" / r).metrics) for r in runs}, evals={}, verify={},
+                        curves={r: read_metrics(ResultsDir(folder).run(r).metrics) for r in runs}, evals={}, verify={},
                         records=[], reference={})
     found = {}
     for measure in (steps_claim, success_claim):
@@ -103,8 +103,8 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
         claim["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
         found[claim["id"]] = claim
     evaluated = [m for m in ("e2e", "tol", "ft") if all(
-        (folder / "eval" / run_name(m, s) / name).exists() for s in profile["train_seeds"]
-        for name in ("summary.json", "episodes.parquet"))]
+        path.exists() for s in profile["train_seeds"]
+        for path in (ResultsDir(folder).eval_summary(run_name(m, s)), ResultsDir(folder).episodes(run_name(m, s))))]
     if "e2e" in evaluated:
         res = FolderResults(out=folder, profile={**profile, "methods": evaluated}, curves={},
                             evals={run_name(m, s): read_eval_summary(folder, run_name(m, s))
@@ -132,7 +132,7 @@ def write_summary(root: Path) -> dict[str, Any]:
             if claims is None:
                 cells.append("not run")
             elif cid not in claims:
-                cells.append("in progress" if not (root / c.folder / "tables" / c.claims_file).exists() else "-")
+                cells.append("in progress" if not ResultsDir(root / c.folder).table(c.claims_file).exists() else "-")
             else:
                 x = claims[cid]
                 cells.append(f"{x['effect']} {format_ci(x['ci95'])} **{x['verdict']}**")
@@ -169,7 +169,7 @@ def reproduces(root: Path, found: dict[str, dict | None]) -> list[str]:
         by_verdict: dict[str, list[str]] = {"confirmed": [], "refuted": [], "inconclusive": [], "pending": []}
         for c in CONDITIONS:
             claims = found[c.title]
-            finished = (root / c.folder / "tables" / c.claims_file).exists()
+            finished = ResultsDir(root / c.folder).table(c.claims_file).exists()
             if claims is None or cid not in claims:
                 if claims is None or not finished:
                     by_verdict["pending"].append(c.title)

@@ -11,6 +11,7 @@ import numpy as np
 
 from safenav_recipes.atomic import write_text
 
+from ..layout import REFERENCE_METHODS, ResultsDir, reference_run
 from ..paper_numbers import METHOD_NAMES, TABLE1, TABLE2
 from .data import FolderResults
 
@@ -64,7 +65,7 @@ def table1(res: FolderResults) -> dict[str, dict[str, float]]:
                     + [f"{g['average']:.1f} ({TABLE1[m]['average']:.1f})"])
     n = len(res.profile["train_seeds"])
     seeds = f"averaged over the {n} training seeds" if n > 1 else "for the one training seed of each method"
-    write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
+    write_table(ResultsDir(res.out).tables, "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
                 TABLE1_CAPTION.replace("averaged over the N training seeds", seeds))
     return gains
 
@@ -123,7 +124,7 @@ def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
                          f"{TABLE2[m][p][0]:.1f} ± {TABLE2[m][p][1]:.1f}", fmt(c["realizable"], ".2f"),
                          fmt(c["certified"], ".1f")])
     n = t2[shown[0]][PROPERTIES[0]]["n"] if shown else 0
-    write_table(res.out / "tables", "table2_violation_rate",
+    write_table(ResultsDir(res.out).tables, "table2_violation_rate",
                 ["Property", "Method", "Box estimate", "Paper (ProVe)", "Realizable states", "Certified at 0.01"],
                 rows, TABLE2_CAPTION.replace("(n networks per cell)", f"({n} networks per cell)"))
     return t2
@@ -148,7 +149,7 @@ READING_NAMES = {("meaning", "box"): "by meaning, box", ("meaning", "flags"): "b
 
 
 def readings_present(out: Path) -> bool:
-    return all((Path(out) / "verify" / f"authors-{m}-readings.json").exists() for m in ("e2e", "tol", "ft"))
+    return all(ResultsDir(out).readings(reference_run(m)).exists() for m in REFERENCE_METHODS)
 
 
 def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -164,7 +165,7 @@ def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[s
     strict: dict[str, float] = {}
     compiled: list[dict[str, Any]] = []
     for m in ("tol", "e2e", "ft"):
-        data = json.loads((res.out / "verify" / f"authors-{m}-readings.json").read_text())
+        data = json.loads(ResultsDir(res.out).readings(reference_run(m)).read_text())
         compiled = data["literal"]
         literal_name = compiled[0]["name"]
         r = {key: {} for key in READINGS}
@@ -190,7 +191,7 @@ def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[s
         means = [f"{np.mean([rates[m][key][p] for p in PROPERTIES]):.2f}" if key[0] == "meaning" else "-"
                  for key in READINGS]
         rows.append(["Mean", f"{METHOD_NAMES[m]}, the authors' network", f"{TABLE2[m]['mean'][0]:.2f}", *means])
-    write_table(res.out / "tables", "table2_readings",
+    write_table(ResultsDir(res.out).tables, "table2_readings",
                 ["Property", "Network", "Paper (ProVe)", *(READING_NAMES[k].capitalize() for k in READINGS)],
                 rows, READINGS_CAPTION)
     near = {}
