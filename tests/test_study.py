@@ -335,3 +335,21 @@ def test_a_curriculum_names_rooms_beside_it_and_a_robot_folder_is_an_input(tmp_p
     assert {k for k in changed if not k.startswith("verify/")} == {
         f"{k}/{m}-s{s}" for k in ("train", "evaluate", "states") for m in ("e2e", "slow") for s in (0, 1, 2)
     } | {"report"}
+
+
+def test_a_profile_builds_on_another_profile_file_and_maps_a_method_to_a_curriculum_file(tmp_path):
+    (tmp_path / "base").mkdir()
+    (tmp_path / "base" / "mine.toml").write_text('name = "mine"\n' + CURRICULA["tol"])
+    (tmp_path / "base" / "common.toml").write_text(
+        'base = "quick"\ntrain_seeds = [4]\nmethods = ["e2e", "tol"]\n[curricula]\ntol = "mine.toml"\n')
+    (tmp_path / "study.toml").write_text('base = "base/common.toml"\neval_episodes = 7\n')
+    study = load_profile(tmp_path / "study.toml")
+    assert (study.name, study.train_seeds, study.eval_episodes, study.methods) == ("study", (4,), 7, ("e2e", "tol"))
+    assert study.curriculum("tol") == "mine" and study.file_of("curriculum", "mine") == str(tmp_path / "base" / "mine.toml")
+    train = {s.id: s for s in build_steps(study) if s.id.startswith("train/")}
+    assert train["train/tol-s4"].config["curriculum"] == "mine"
+    assert dict(train["train/tol-s4"].inputs)["curriculum:mine"] == str(tmp_path / "base" / "mine.toml")
+    # A method the study drops takes its curriculum and file with it.
+    (tmp_path / "e2e-only.toml").write_text('base = "base/common.toml"\nmethods = ["e2e"]\n')
+    e2e = load_profile(tmp_path / "e2e-only.toml")
+    assert (e2e.curricula, e2e.files, e2e.as_dict()["train_seeds"]) == ((), (), (4,))

@@ -404,6 +404,8 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
         d["robot"] = _robot(r, "robot", raw["robot"])
     if "properties" in raw:
         d["properties"] = _properties(r, "properties", raw["properties"])
+    # A base's curriculum for a method this profile does not train is dropped, and so is its file.
+    d["curricula"] = tuple((m, c) for m, c in d.get("curricula", ()) if m in d["methods"])
     own = {**{k: p for k, p in inherited.items() if k not in r.shipped}, **r.files}
     d["files"] = tuple(sorted((k, n, p) for (k, n), p in own.items() if _uses(d, k, n)))
     d["methods"], d["train_seeds"], d["eval_rooms"], d["eval_seeds"] = (
