@@ -1,7 +1,9 @@
 """The steps of `artifact reproduce-all`: train, evaluate, verify, report.
 
-Each function takes its step's configuration (JSON) and the output folder, does
-its work through the recipes' own APIs (the same code the recipe scripts run),
+Each function takes its step's configuration (JSON), the output folder and, where the
+step reads data files, their paths by label (`inputs`: the study's own files or the
+shipped ones; safenav_artifact.inputs), does its work through the recipes' own APIs
+(the same code the recipe scripts run),
 writes its files under the output folder and returns a small dict of outputs
 that the pipeline stores in the step's record.
 """
