@@ -27,6 +27,7 @@ INPUT_ERRORS = {
     "safenav_recipes.train_config.ConfigError",
     "safenav_recipes.verification.errors.VerificationInputError",
     "safenav_artifact.compare.CompareError",
+    "safenav_artifact.profiles.ProfileError",
     "safenav_recipes.evaluation.config.EvaluationError",
 }
 # A failed run or an internal signal, not bad input: none may derive from InputError.
