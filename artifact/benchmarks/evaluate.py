@@ -89,10 +89,10 @@ def _untrained_checkpoint(folder: Path) -> Path:
 def _paper_checkpoint() -> Path | None:
     """The committed paper run's E2E seed-0 best checkpoint, if the working directory holds results/paper
     (a checkout does; an installed package ships no results)."""
-    from safenav_artifact.steps import _best_checkpoints
+    from safenav_artifact.layout import ResultsDir
 
     try:
-        path = _best_checkpoints(Path("results") / "paper", "e2e-s0", 1)[0]
+        path = ResultsDir(Path("results") / "paper").run("e2e-s0").best(1)[0]
     except (OSError, ValueError, RuntimeError):
         return None
     return path if path.is_file() else None
