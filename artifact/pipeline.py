@@ -195,6 +195,11 @@ def machine() -> dict[str, Any]:
             "platform": platform.platform(), "cpu": cpu_type(), "numerics": numerics_state()}
 
 
+def record_pin(rec: dict[str, Any]) -> str | None:
+    """The float-kernel pin a step record was made under (None: none, or a record from before pins)."""
+    return ((rec.get("machine") or {}).get("numerics") or {}).get("pin")
+
+
 def step_machine() -> dict[str, Any]:
     """What each step record holds of the machine that made it: CPU type and numerics pin."""
     return {"cpu": cpu_type(), "numerics": numerics_state()}
@@ -309,6 +314,8 @@ class Pipeline:
                 other = None if version == now else version
                 if other is not None and rerun_changed_code:
                     reason = f"made by other code ({short_version(version)})"
+                elif rerun_changed_code and record_pin(rec) != numerics_state()["pin"]:
+                    reason = f"made under other numerics ({record_pin(rec) or 'no pin'})"
             if not reason:
                 self._fresh[sid] = rec
                 if rec.get("schema", 1) < 2:

@@ -64,7 +64,7 @@ def add_parser(sub, name: str) -> None:
     p.add_argument("--plan", "--dry-run", dest="plan", action="store_true",
                    help="list every step: whether it would run and why, and which were made by other code; run nothing")
     p.add_argument("--rerun-changed-code", action="store_true",
-                   help="also compute again the steps whose records another code version made (default: reuse them "
+                   help="also compute again the steps whose records another code version (or another numerics pin) made (default: reuse them "
                         "and say so)")
     p.add_argument("--json", action="store_true", help="print the final manifest and the comparison as JSON")
     p.set_defaults(func=run)
@@ -99,12 +99,14 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
     pending = [p.id for p in plan if p.run]
     other = _other_code(plan, args.rerun_changed_code)
     if args.plan:
+        other += _other_numerics(pipeline, plan)
         for p in plan:
             mark = f"  ({p.reason})" if p.run else (f"  (made by {short_version(p.other_code)})" if p.other_code else "")
             print(f"{'run ' if p.run else 'skip'}  {p.id}{mark}")
         for line in other:
             print(line)
         return 0
+    other += _other_numerics(pipeline, plan)
     for line in other:
         print(line, file=sys.stderr, flush=True)
     print(f"{len(pending)} of {len(pipeline.steps)} steps to run under {out} ({args.executor}, {args.jobs} jobs)",
@@ -146,6 +148,21 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
         print(f"note: {reused} of the {len(pipeline.steps)} steps' results were made by other code than this "
               "(listed before the run); --rerun-changed-code computes them again", file=sys.stderr)
     return 0 if comparison is None or comparison.ok else EXIT_FAILED
+
+
+def _other_numerics(pipeline, plan) -> list[str]:
+    """A line saying how many reused steps were made under another float-kernel pin than this process's."""
+    from safenav_artifact.numerics import numerics_state
+    from safenav_artifact.pipeline import record_pin
+
+    now = numerics_state()["pin"]
+    pins = [record_pin(pipeline.record(p.id)) for p in plan if not p.run and pipeline.record(p.id)]
+    n = sum(pin != now for pin in pins)
+    if not n:
+        return []
+    return [f"{n} of {len(plan)} steps were made under other numerics than this process's ({now or 'no pin'}): "
+            "their numbers round differently from what this machine computes now; --rerun-changed-code computes "
+            "them again (docs/numerics.md)"]
 
 
 def _count_other(plan) -> dict[str, int]:
