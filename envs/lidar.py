@@ -72,20 +72,44 @@ class LidarCaster:
         return cls([np.array(b) for b in boxes], [np.array(c) for c in circles], max_range)
 
     def cast(self, poses: np.ndarray, beam_angles: np.ndarray, slots: np.ndarray | None = None,
-             ) -> tuple[np.ndarray, np.ndarray]:
+             directions: BeamDirections | None = None) -> tuple[np.ndarray, np.ndarray]:
         """poses: (M, 3) = (x, y, yaw) in the slot frame, one row per slot of `slots` (default: all
         slots in order); beam_angles: (B,) radians, robot frame. Returns distances (M, B)
         (max_range where nothing is hit) and hit kinds (M, B): HIT_NONE, HIT_WALL (a box) or
-        HIT_SPHERE."""
+        HIT_SPHERE. `directions`: the beams' world directions kept from the last cast of each slot
+        (for these `beam_angles`), reused where a slot's heading has not changed."""
         slots = np.arange(self.n_slots) if slots is None else np.asarray(slots, np.int64)
         if len(poses) != len(slots):
             raise ValueError(f"{len(poses)} poses for {len(slots)} slots")
+        poses = np.ascontiguousarray(poses, np.float64)
         out_dist = np.empty((len(slots), len(beam_angles)), np.float64)
         out_kind = np.empty((len(slots), len(beam_angles)), np.int8)
-        _cast(np.ascontiguousarray(poses, np.float64), np.ascontiguousarray(beam_angles, np.float64), slots,
+        if directions is None:
+            directions = BeamDirections(0, len(beam_angles))  # none kept: every row computes its own
+        elif directions.dirs.shape[1:] != (len(beam_angles), 2) or len(directions.yaw_bits) < self.n_slots:
+            raise ValueError(f"beam directions kept for {directions.dirs.shape[:2]} (slots, beams), "
+                             f"this cast has {self.n_slots} slots and {len(beam_angles)} beams")
+        _cast(poses, poses.view(np.int64), np.ascontiguousarray(beam_angles, np.float64), slots,
               self._boxes, self._box_radius, self._box_start, self._circles, self._circle_start, self.max_range,
-              out_dist, out_kind)
+              directions.dirs, directions.yaw_bits, out_dist, out_kind)
         return out_dist, out_kind
+
+
+class BeamDirections:
+    """Per slot, the world directions (cos, sin) of its beams at the heading it was last cast at.
+
+    A robot that drives without turning keeps its heading to the bit, and the same heading gives the
+    same directions: reusing them skips two transcendental calls per beam, the lidar's largest cost.
+    """
+
+    def __init__(self, n_slots: int, n_beams: int) -> None:
+        self.dirs = np.zeros((n_slots, n_beams, 2))
+        # The heading's float64 bits; a NaN pattern that no heading takes marks a slot with none kept.
+        self.yaw_bits = np.full(n_slots, _NO_HEADING, np.int64)
+
+
+_NO_HEADING = np.int64(-1)
+"""Bits of a NaN (all ones): a NaN heading is never kept or reused, so no heading matches it."""
 
 
 def _yaw_of(pose: sapien.Pose) -> float:
@@ -105,16 +129,26 @@ def _slab(o, u, h, t0, t1):
 
 
 @numba.njit(cache=True, fastmath=False)
-def _cast(poses, angles, slots, boxes, box_radius, box_start, circles, circle_start, max_range,
-          out_dist, out_kind):
+def _cast(poses, pose_bits, angles, slots, boxes, box_radius, box_start, circles, circle_start, max_range,
+          kept_dirs, kept_yaw_bits, out_dist, out_kind):
     n, nb = poses.shape[0], angles.shape[0]
     dxs, dys = np.empty(nb), np.empty(nb)
+    keep = kept_yaw_bits.shape[0] > 0
     for row in range(n):
         k = slots[row]
         px_, py_, yaw = poses[row, 0], poses[row, 1], poses[row, 2]
+        if keep and kept_yaw_bits[k] == pose_bits[row, 2] and yaw == yaw:  # the same heading, bit for bit
+            for j in range(nb):
+                dxs[j], dys[j] = kept_dirs[k, j, 0], kept_dirs[k, j, 1]
+        else:
+            for j in range(nb):
+                a = yaw + angles[j]
+                dxs[j], dys[j] = math.cos(a), math.sin(a)
+            if keep and yaw == yaw:  # not NaN
+                kept_yaw_bits[k] = pose_bits[row, 2]
+                for j in range(nb):
+                    kept_dirs[k, j, 0], kept_dirs[k, j, 1] = dxs[j], dys[j]
         for j in range(nb):
-            a = yaw + angles[j]
-            dxs[j], dys[j] = math.cos(a), math.sin(a)
             out_dist[row, j] = max_range
             out_kind[row, j] = 0
         # Obstacles outside, beams inside: each box's frame change is done once per pose. Every beam

@@ -10,6 +10,7 @@ rendering device.
 from __future__ import annotations
 
 import math
+import operator
 import warnings
 from dataclasses import dataclass
 from importlib import resources
@@ -58,7 +59,16 @@ class RoomScene:
             body = robot.get_links()[-1]
             self.slots.append(Slot(origin, robot, robot.get_active_joints(), body))
         self._slot_of_robot = {id(s.robot_body): k for k, s in enumerate(self.slots)}
+        # Bound methods, looked up once: a world step makes one call per joint and slot, and the attribute
+        # lookups cost as much as the calls. drive_setters[k * dof + j] sets joint j of slot k.
+        self.dof = len(self.slots[0].joints)
+        self.drive_setters = [j.set_drive_velocity_target for s in self.slots for j in s.joints]
+        self.qpos_getters = [s.robot.get_qpos for s in self.slots]
         self.scene.step()  # let PhysX register the initial poses
+
+    def joint_positions(self) -> np.ndarray:
+        """Every robot's qpos as PhysX holds it, (N, dof) float32, in slot order."""
+        return np.concatenate(list(map(operator.call, self.qpos_getters))).reshape(len(self.slots), self.dof)
 
     def _build_room(self, k: int, room: RoomSpec, origin: np.ndarray) -> None:
         builder = self.scene.create_actor_builder()

@@ -100,39 +100,48 @@ class SafeNavBatchEnv(EnvBase):
         if action.shape != (world.n,):
             raise ValueError(f"action must have shape ({world.n},), got {tuple(action.shape)}")
         r = world.step(self._action_indices(action))
-        return self._output(r.obs, reward=r.reward)
+        return self._output(r.obs, reward=r.reward, fresh=True)
 
     def _action_indices(self, action: torch.Tensor) -> np.ndarray:
         """The actions as int64 indices. A float tensor is taken when every value is a whole number
         (2.0 is action 2, exactly); 1.7, NaN or one out of range is refused, never truncated."""
         a = action.detach().cpu().numpy()
         n = self.preset.n_actions
-        if np.issubdtype(a.dtype, np.floating):
-            whole = np.isfinite(a) & (a == np.round(a))
-            ok = bool(whole.all())
+        if a.dtype.kind == "f":
+            ok = bool((np.isfinite(a) & (a == np.round(a))).all())
         else:
-            ok = np.issubdtype(a.dtype, np.integer)
+            ok = a.dtype.kind in "iu"
         if ok:
-            a = a.astype(np.int64)
-            ok = bool((a >= 0).all() and (a < n).all())
+            a = a.astype(np.int64, copy=False)
+            ok = bool(a.min() >= 0 and a.max() < n)
         if not ok:
             raise ValueError(f"action must hold integers in 0..{n - 1}, got {action.tolist()}")
         return a
 
-    def _output(self, obs: np.ndarray, reward) -> TensorDict:
+    def _output(self, obs: np.ndarray, reward, fresh: bool = False) -> TensorDict:
+        """The step's or reset's TensorDict; `fresh`: `obs` is the caller's own copy (else it is copied,
+        since the world reuses its observation buffer)."""
         w, n = self.world, self.world.n
-        terminated = torch.from_numpy((w.outcome == OUTCOME_SUCCESS) | (w.outcome == OUTCOME_COLLISION))
-        truncated = torch.from_numpy(w.outcome == OUTCOME_TIMEOUT)
+        # One table lookup gives every done flag of every slot; each row is one flag, contiguous.
+        terminated, truncated, done, success, collision = torch.from_numpy(
+            np.take(_FLAGS, w.outcome, axis=1)).unbind(0)
+        lengths = np.empty((2, n, 1), np.float32)
+        lengths[0, :, 0], lengths[1, :, 0] = w.path_length, w.shortest_path
+        path_length, shortest_path = torch.from_numpy(lengths).unbind(0)
         out = {
-            "observation": torch.from_numpy(np.array(obs)),  # a copy: the world reuses its buffer
-            "terminated": terminated.view(n, 1),
-            "truncated": truncated.view(n, 1),
-            "done": (terminated | truncated).view(n, 1),
-            "success": torch.from_numpy(w.outcome == OUTCOME_SUCCESS).view(n, 1),
-            "collision": torch.from_numpy(w.outcome == OUTCOME_COLLISION).view(n, 1),
-            "path_length": torch.from_numpy(w.path_length.astype(np.float32)).view(n, 1),
-            "shortest_path": torch.from_numpy(w.shortest_path.astype(np.float32)).view(n, 1),
+            "observation": torch.from_numpy(obs if fresh else np.array(obs)),
+            "terminated": terminated, "truncated": truncated, "done": done, "success": success,
+            "collision": collision, "path_length": path_length, "shortest_path": shortest_path,
         }
         if reward is not None:
-            out["reward"] = torch.from_numpy(reward).view(n, 1)
-        return TensorDict(out, batch_size=self.batch_size)
+            out["reward"] = torch.from_numpy(reward.reshape(n, 1))
+        # The keys and shapes are the specs' own, so TensorDict's checks of them can be skipped; on the
+        # env's device, so that TorchRL does not move each step's data to it again.
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+
+_FLAGS = np.zeros((5, 4, 1), bool)
+"""Done flags by outcome: rows terminated, truncated, done, success, collision; columns the outcomes."""
+_FLAGS[[0, 2, 3], OUTCOME_SUCCESS] = True
+_FLAGS[[0, 2, 4], OUTCOME_COLLISION] = True
+_FLAGS[[1, 2], OUTCOME_TIMEOUT] = True

@@ -6,12 +6,15 @@ batched TorchRL env are thin views of it. Everything is numpy, one row per slot.
 
 from __future__ import annotations
 
+import operator
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
-from .lidar import HIT_NONE, HIT_WALL, LidarCaster, physx_scan
+from .lidar import HIT_NONE, HIT_WALL, BeamDirections, LidarCaster, physx_scan
 from .preset import Preset
 from .room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec
 from .scene import LIDAR_HEIGHT, RoomScene
@@ -53,9 +56,11 @@ class NavWorld:
             self.scene.scene, np.array([s.origin for s in self.scene.slots]), LIDAR_HEIGHT,
             sensor.max_range, self.scene.slot_of_entity,
         )
+        self._beam_dirs = BeamDirections(self.n, len(self.beam_angles))
         # Body-frame velocity (forward, left, yaw rate) of each action.
         self._twist = np.array([[a.forward, a.left, a.turn] for a in preset.actions], np.float64)
         self._goal_half = np.array([r.goal_size for r in self.rooms]) / 2
+        self._half_length, self._half_width = ROBOT_LENGTH / 2, ROBOT_WIDTH / 2
         # One path graph per distinct room, not per slot.
         self._paths = {r.name: ShortestPaths(r) for r in {r.name: r for r in self.rooms}.values()} \
             if shortest_paths else None
@@ -72,6 +77,21 @@ class NavWorld:
         self.needs_reset = np.ones(n, bool)
         self.parked = np.zeros(n, bool)  # slots left out of stepping until their next reset (see park)
         self.obs = np.zeros((n, sensor.obs_size), np.float32)  # the latest observation of every slot
+        # The joint velocity targets PhysX holds (float32, as it stores them), so that a step sets only
+        # those that change (see `_plan_drives`), and the step's buffers for them.
+        self._drive = np.array([[np.ravel(j.get_drive_velocity_target())[0] for j in s.joints]
+                                for s in self.scene.slots], np.float32).reshape(n, 3)
+        self._target = np.zeros_like(self._drive)
+        self._drive_bits, self._target_bits = self._drive.view(np.int32), self._target.view(np.int32)
+        self._set_index = np.zeros(3 * n, np.int64)
+        self._set_value = np.zeros(3 * n, np.float32)
+        self._all_slots = np.arange(n)
+        r = preset.reward
+        # The reward's constants as `_settle` takes them; the metre's divisor 1 leaves the change of
+        # distance exactly as it is.
+        self._reward_terms = (float(r.progress_scale),
+                              1.0 if r.progress_unit == "metre" else float(sensor.goal_distance_scale),
+                              float(r.reach), float(r.crash), int(preset.max_steps))
 
     # -- episodes -------------------------------------------------------------
 
@@ -86,6 +106,7 @@ class NavWorld:
             slot.robot.set_qvel(np.zeros(3, np.float32))
             for j in slot.joints:
                 j.set_drive_velocity_target(0.0)
+            self._drive[k] = 0.0
             qpos = slot.robot.get_qpos()  # float32 round trip: the pose PhysX really holds
             self.pose[k] = qpos
             self.start[k] = qpos
@@ -118,6 +139,7 @@ class NavWorld:
             for j in slot.joints:
                 j.set_drive_velocity_target(0.0)
             slot.robot.set_qvel(np.zeros(3, np.float32))
+        self._drive[slots] = 0.0
         self.parked[slots] = True
         self.outcome[slots] = OUTCOME_NONE
 
@@ -166,63 +188,51 @@ class NavWorld:
             slot.robot.set_qvel(arrays["qvel"][k])
             for j, t in zip(slot.joints, arrays["drive"][k].tolist(), strict=True):
                 j.set_drive_velocity_target(t)
+        self._drive[:] = arrays["drive"]
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Apply one action per slot for one control period (parked slots: any action, ignored)."""
         actions = np.asarray(actions)
-        if actions.shape != (self.n,) or not np.issubdtype(actions.dtype, np.integer):
+        if actions.shape != (self.n,) or actions.dtype.kind not in "iu":
             raise ValueError(f"actions must be {self.n} integers, got shape {actions.shape} dtype {actions.dtype}")
-        if actions.min(initial=0) < 0 or actions.max(initial=0) >= len(self._twist):
+        n_set = _plan_drives(actions, self._twist, np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2]), self.parked,
+                             self.needs_reset, self._drive, self._drive_bits, self._target, self._target_bits,
+                             self._set_index, self._set_value)
+        if n_set == _BAD_ACTION:
             raise ValueError(f"actions must lie in 0..{len(self._twist) - 1}, got {actions.tolist()}")
-        live = ~self.parked
-        if (self.needs_reset & live).any():
-            bad = np.flatnonzero(self.needs_reset & live).tolist()
+        if n_set == _ENDED:
+            bad = np.flatnonzero(self.needs_reset & ~self.parked).tolist()
             raise RuntimeError(f"step() on slot(s) {bad} whose episode has ended: reset them first")
-        live_slots = np.flatnonzero(live)
-        moving = live_slots.tolist()
-
-        twist = self._twist[actions]
-        c, s = np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2])
-        # Python floats: one joint call per value, no numpy scalar boxing in this hot loop.
-        vx = (c * twist[:, 0] - s * twist[:, 1]).tolist()
-        vy = (s * twist[:, 0] + c * twist[:, 1]).tolist()
-        wz = twist[:, 2].tolist()
-        slots = self.scene.slots
-        for k in moving:
-            jx, jy, jyaw = slots[k].joints
-            jx.set_drive_velocity_target(vx[k])
-            jy.set_drive_velocity_target(vy[k])
-            jyaw.set_drive_velocity_target(wz[k])
+        if n_set:
+            setters = self.scene.drive_setters
+            deque(map(operator.call, [setters[i] for i in self._set_index[:n_set].tolist()],
+                      self._set_value[:n_set].tolist()), maxlen=0)
         for _ in range(self.preset.physics_substeps):
             self.scene.scene.step()
 
         old_xy = self.pose[:, :2].copy()
-        for k in moving:
-            self.pose[k] = slots[k].robot.get_qpos()
-        self.steps += live
-        self.path_length += np.hypot(*(self.pose[:, :2] - old_xy).T)
+        if self.parked.any():
+            live_slots = np.flatnonzero(~self.parked)
+            self.pose[live_slots] = self.scene.joint_positions()[live_slots]
+        else:
+            live_slots = self._all_slots
+            self.pose[:] = self.scene.joint_positions()
+        step_length = np.hypot(*(self.pose[:, :2] - old_xy).T)
 
         collision = np.zeros(self.n, bool)
         for k, sphere in self.scene.contacts():
             if not sphere or self.preset.spheres_end_episode:
                 collision[k] = True
-        collision &= live  # a parked robot may still rest against the wall it hit
-        success = _touches_goal(self.pose, self.goal, self._goal_half) & ~collision & live
 
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
-        r = self.preset.reward
-        if r.progress_unit == "metre":
-            reward = r.progress_scale * (old_distance - self.goal_distance)
-        else:  # the change of distance / scale, unclipped (the build's reward does not clip it either)
-            reward = r.progress_scale * ((old_distance - self.goal_distance) / self.preset.sensor.goal_distance_scale)
-        reward = np.where(success, r.reach, np.where(collision, r.crash, reward))  # parked: pose unchanged, 0
-        terminated = success | collision
-        truncated = ~terminated & (self.steps >= self.preset.max_steps) & live
-        self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
-            collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
-        self.needs_reset |= terminated | truncated
-        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated)
+        reward = np.empty(self.n, np.float32)
+        terminated, truncated = np.empty(self.n, bool), np.empty(self.n, bool)
+        _settle(self.pose, self.goal, self._goal_half, np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2]),
+                self._half_length, self._half_width, collision, self.parked, step_length, old_distance,
+                self.goal_distance, *self._reward_terms, self.steps, self.path_length, self.outcome,
+                self.needs_reset, reward, terminated, truncated)
+        return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated)
 
     # -- sensing --------------------------------------------------------------
 
@@ -230,7 +240,7 @@ class NavWorld:
         """Beam distances (M, B) in metres and hit kinds (M, B) of `slots` (default: all)."""
         slots = np.arange(self.n) if slots is None else np.asarray(slots, np.int64)
         if self.lidar == "fast":
-            return self.caster.cast(self.pose[slots], self.beam_angles, slots)
+            return self.caster.cast(self.pose[slots], self.beam_angles, slots, self._beam_dirs)
         sensor = self.preset.sensor
         dist = np.empty((len(slots), sensor.n_beams))
         kind = np.empty((len(slots), sensor.n_beams), np.int8)
@@ -251,42 +261,119 @@ class NavWorld:
     def _observation(self, slots: np.ndarray) -> np.ndarray:
         sensor = self.preset.sensor
         dist, kind = self.scan(slots)
-        ranges = np.minimum(dist, sensor.max_range) / sensor.max_range
-        m, nb = len(slots), sensor.n_beams
-        obs = np.empty((m, sensor.obs_size), np.float32)
-        if sensor.values_per_beam == 1:
-            obs[:, :nb] = ranges
-        else:
-            block = obs[:, : 3 * nb].reshape(m, nb, 3)
-            block[:, :, 0] = kind == HIT_WALL
-            block[:, :, 1] = kind == HIT_NONE
-            block[:, :, 2] = ranges
         delta = self.goal[slots] - self.pose[slots, :2]
         angle = np.degrees(_wrap(np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[slots, 2]))
         distance = np.hypot(delta[:, 0], delta[:, 1])
-        a = angle / 180.0
-        obs[:, sensor.goal_angle_index] = (a + 1.0) / 2.0 if sensor.goal_angle_encoding == "unit" else a
-        obs[:, sensor.goal_distance_index] = np.minimum(distance / sensor.goal_distance_scale, sensor.goal_distance_max)
+        obs = np.empty((len(slots), sensor.obs_size), np.float32)
+        _encode(dist, kind, angle, distance, sensor.max_range, sensor.values_per_beam,
+                sensor.goal_angle_encoding == "unit", sensor.goal_angle_index, sensor.goal_distance_index,
+                sensor.goal_distance_scale, sensor.goal_distance_max, obs)
         return obs
+
+
+@numba.njit(cache=True)
+def _encode(dist, kind, angle, distance, max_range, values_per_beam, unit_angle, angle_index, distance_index,
+            distance_scale, distance_max, obs):  # pragma: no cover (compiled)
+    """The observation rows from the beams' distances and kinds and the goal's angle (deg) and distance:
+    ranges min(d, max_range) / max_range, in the build's layout with (wall hit, no hit) flags before each;
+    the goal angle as (a/180 + 1)/2 (unit) or a/180, the distance / scale clipped. Plain IEEE arithmetic
+    in numpy's order, then float32."""
+    m, nb = dist.shape
+    for i in range(m):
+        for j in range(nb):
+            r = min(dist[i, j], max_range) / max_range
+            if values_per_beam == 1:
+                obs[i, j] = r
+            else:
+                obs[i, 3 * j] = kind[i, j] == HIT_WALL
+                obs[i, 3 * j + 1] = kind[i, j] == HIT_NONE
+                obs[i, 3 * j + 2] = r
+        a = angle[i] / 180.0
+        obs[i, angle_index] = (a + 1.0) / 2.0 if unit_angle else a
+        obs[i, distance_index] = min(distance[i] / distance_scale, distance_max)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _touches_goal(pose: np.ndarray, goal: np.ndarray, goal_half: np.ndarray) -> np.ndarray:
-    """Separating-axis test: the robot's rotated collider rectangle against the axis-aligned tile."""
-    d = goal - pose[:, :2]
-    c, s = np.abs(np.cos(pose[:, 2])), np.abs(np.sin(pose[:, 2]))
-    hl, hw = ROBOT_LENGTH / 2, ROBOT_WIDTH / 2
-    gx, gy = goal_half[:, 0], goal_half[:, 1]
-    # World axes: robot's extent along x and y.
-    sep_x = np.abs(d[:, 0]) > hl * c + hw * s + gx
-    sep_y = np.abs(d[:, 1]) > hl * s + hw * c + gy
-    # Robot axes: tile's extent along the robot's heading and its left.
-    cs, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-    du = np.abs(d[:, 0] * cs + d[:, 1] * sn)
-    dv = np.abs(-d[:, 0] * sn + d[:, 1] * cs)
-    sep_u = du > hl + gx * c + gy * s
-    sep_v = dv > hw + gx * s + gy * c
-    return ~(sep_x | sep_y | sep_u | sep_v)
+_BAD_ACTION, _ENDED = -1, -2
+"""What `_plan_drives` returns, instead of a count, for an action out of range or a slot that must be reset."""
+
+
+@numba.njit(cache=True)
+def _plan_drives(actions, twist, cos_yaw, sin_yaw, parked, needs_reset, drive, drive_bits, target, target_bits,
+                 set_index, set_value):  # pragma: no cover (compiled)
+    """The joint velocity targets of a step: which of them to set, with what (into set_index, set_value).
+
+    Checks first, changing nothing when they fail: every action in range (else _BAD_ACTION), no slot
+    stepped after its episode ended (else _ENDED). Each live robot's body-frame twist is turned by
+    its heading onto the x and y joints, in float64 as numpy would, then stored as float32, as PhysX
+    stores it. A target PhysX already holds, bit for bit, is not set again (`drive` records them):
+    the stored value would be the same. Each live robot still gets one call at least, since a call
+    also wakes the robot in PhysX (one held still against an obstacle could otherwise fall asleep),
+    so PhysX sees the same robots awake as if every target were set. Returns the number of calls.
+    """
+    n, n_actions = actions.shape[0], twist.shape[0]
+    for k in range(n):
+        if actions[k] < 0 or actions[k] >= n_actions:
+            return _BAD_ACTION
+    for k in range(n):
+        if needs_reset[k] and not parked[k]:
+            return _ENDED
+    m = 0
+    for k in range(n):
+        if parked[k]:
+            continue
+        a = actions[k]
+        c, s = cos_yaw[k], sin_yaw[k]
+        target[k, 0] = c * twist[a, 0] - s * twist[a, 1]
+        target[k, 1] = s * twist[a, 0] + c * twist[a, 1]
+        target[k, 2] = twist[a, 2]
+        first = m
+        for j in range(3):
+            if target_bits[k, j] != drive_bits[k, j] or (j == 2 and m == first):  # bits: -0.0 is not 0.0
+                set_index[m] = 3 * k + j
+                set_value[m] = target[k, j]
+                drive[k, j] = target[k, j]
+                m += 1
+    return m
+
+
+@numba.njit(cache=True)
+def _settle(pose, goal, goal_half, cos_yaw, sin_yaw, half_length, half_width, collision, parked, step_length,
+            old_distance, distance, progress_scale, progress_unit, reach, crash, max_steps,
+            steps, path_length, outcome, needs_reset, reward, terminated, truncated):  # pragma: no cover (compiled)
+    """A step's bookkeeping after PhysX, slot by slot: goal contact, outcome, reward (into the last
+    nine arrays, the first four of them updated in place).
+
+    Plain IEEE arithmetic in the order numpy would do it (no fast-math, so no fused or reordered
+    operations); the transcendental functions (cos, sin, hypot) are numpy's, passed in.
+    """
+    for k in range(pose.shape[0]):
+        alive = not parked[k]
+        steps[k] += alive
+        path_length[k] += step_length[k]
+        hit = collision[k] and alive
+        # Goal contact: separating-axis test of the robot's rotated collider rectangle against the
+        # axis-aligned tile, on the world's axes, then on the robot's (heading, left).
+        dx, dy = goal[k, 0] - pose[k, 0], goal[k, 1] - pose[k, 1]
+        cs, sn = cos_yaw[k], sin_yaw[k]
+        c, s = abs(cs), abs(sn)
+        gx, gy = goal_half[k, 0], goal_half[k, 1]
+        separated = (abs(dx) > half_length * c + half_width * s + gx
+                     or abs(dy) > half_length * s + half_width * c + gy
+                     or abs(dx * cs + dy * sn) > half_length + gx * c + gy * s
+                     or abs(-dx * sn + dy * cs) > half_width + gx * s + gy * c)
+        success = not separated and not hit and alive
+        if success:
+            reward[k] = reach
+        elif hit:
+            reward[k] = crash
+        else:  # the change of distance, unclipped (the build's reward does not clip it either)
+            reward[k] = progress_scale * ((old_distance[k] - distance[k]) / progress_unit)
+        terminated[k] = success or hit
+        truncated[k] = not terminated[k] and steps[k] >= max_steps and alive
+        outcome[k] = OUTCOME_SUCCESS if success else OUTCOME_COLLISION if hit else \
+            OUTCOME_TIMEOUT if truncated[k] else OUTCOME_NONE
+        needs_reset[k] = needs_reset[k] or terminated[k] or truncated[k]
