@@ -31,7 +31,7 @@ VERIFY = ["verify", "--model", "{d}/actor.pt", "--theta", "0", "--mode", "estima
 
 # (id, arguments, exit code, fragment of the one error line, paths that must not exist afterwards)
 BAD_INPUT = [
-    ("numerics-unknown-option", ["numerics", "--probe-all"], 2, "unrecognized arguments: --probe-all", []),
+    ("numerics-compare-missing-file", ["numerics", "--compare", "{d}/there.json"], 2, "there.json: no such file", []),
     # train: every refused value leaves no folder (so no config.json, no header-only metrics.csv)
     ("train-frames-per-batch-0", [*TRAIN, "--frames-per-batch", "0", "--out", "{d}/t1"], 2,
      "frames_per_batch must be an integer > 0, got 0", ["t1"]),

@@ -59,3 +59,17 @@ def test_the_pinned_kernels_give_the_same_bits_on_an_emulated_intel_cpu():
     native = _numerics("--probe", "--no-world")["probe"]
     intel = _numerics("--probe", "--no-world", prefix=("qemu-x86_64", "-cpu", "Haswell-v4"))["probe"]
     assert intel == native
+
+
+@needs_avx2
+def test_compare_names_the_kernels_that_differ_from_another_machine(tmp_path):
+    here = _numerics("--probe", "--no-world")
+    there = json.loads(json.dumps(here))
+    (tmp_path / "same.json").write_text(json.dumps(there))
+    there["probe"]["torch_mm_6"] = "0" * 16
+    (tmp_path / "other.json").write_text(json.dumps(there))
+    run = [sys.executable, "-m", "safenav_artifact.cli", "numerics", "--no-world", "--compare"]
+    same = subprocess.run([*run, str(tmp_path / "same.json")], capture_output=True, text=True, timeout=300)
+    assert same.returncode == 0 and "every pinned kernel agrees" in same.stdout
+    other = subprocess.run([*run, str(tmp_path / "other.json")], capture_output=True, text=True, timeout=300)
+    assert other.returncode == 1 and "torch_mm_6" in other.stdout and "DIFFERS" in other.stdout
