@@ -73,14 +73,21 @@ def check_plain(obj: Any, where: str = "checkpoint") -> None:
                     "checkpoints hold nothing that needs code to load")
 
 
-def save_checkpoint(path: str | Path, *, actor: nn.Module, critic: nn.Module | None,
+def save_checkpoint(path: str | Path, *, actor: nn.Module | dict, critic: nn.Module | dict | None,
                     meta: dict[str, Any], **extra: Any) -> None:
-    """Write a checkpoint atomically (an interrupted write leaves the old file intact)."""
+    """Write a checkpoint atomically (an interrupted write leaves the old file intact).
+
+    `actor` and `critic` are networks or their state dicts (a network kept from earlier in a run).
+    """
     for key in ("preset", "obs_size", "n_actions", "hidden"):
         if key not in meta:
             raise ValueError(f"checkpoint meta needs {key!r}")
-    payload = {"format": CHECKPOINT_FORMAT, "meta": dict(meta), "actor": actor.state_dict(),
-               "critic": None if critic is None else critic.state_dict(), **extra}
+
+    def weights(net):
+        return net.state_dict() if isinstance(net, nn.Module) else dict(net)
+
+    payload = {"format": CHECKPOINT_FORMAT, "meta": dict(meta), "actor": weights(actor),
+               "critic": None if critic is None else weights(critic), **extra}
     check_plain(payload)  # what loads with weights_only=True and no allowlist, nothing else
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         # Through a file object, not a path: torch then names the zip's root "archive" instead of

@@ -37,6 +37,12 @@ AUTHORS: dict[str, Any] = {
     # One Adam (networks and optimizer state) carried over all stages of a curriculum; frozen parameters stay
     # in it with zero gradients (torch 1.x `zero_grad()`), so its momentum moves them for a few dozen steps.
     "optimizer_scope": "run",
+    # The same algorithm without TorchRL's per-call costs: a plain collection loop, a hand-written update.
+    "engine": "direct",
+    # Their checkpoint rule (train_e2e.py, train_CL.py): save the networks when the success over the last 100 ended
+    # episodes (timeouts left out), checked every 100 episodes, is >= 0.70 (E2E) or >= 0.75 (a curriculum) and >= the
+    # best so far; the released network is the last one saved (in a curriculum, in its last room).
+    "rule_success_e2e": 0.70, "rule_success_curriculum": 0.75,
 }
 """The authors' PPO as `TrainConfig` overrides (their PPO.py and training scripts)."""
 

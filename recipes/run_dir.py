@@ -6,6 +6,7 @@
     <run>/checkpoints/stage-<i>-<room>.pt   the networks at the end of stage i
     <run>/checkpoints/best-<k>.pt       the N_BEST checkpoints of the last stage by rolling success ...
     <run>/checkpoints/best.json         ... listed best first (file, step, rolling_success)
+    <run>/checkpoints/authors-rule.pt   the last network the authors' checkpoint rule saved (learners with the rule)
     <run>/done.json                     the run's summary, written last: the run is finished
     <run>/.lock                         held while a process writes the folder (run_lock)
 
@@ -36,7 +37,11 @@ if TYPE_CHECKING:
 N_BEST = 5
 """Best checkpoints kept of the last stage."""
 
-HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
+RULE_CHECKPOINT = "authors-rule"
+"""The stem of the authors' checkpoint rule's file (an evaluation picks it by this name)."""
+
+HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage", "engine": "torchrl",
+                "rule_success_e2e": None, "rule_success_curriculum": None}
 """Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
 
 _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
@@ -60,6 +65,7 @@ class RunDir:
         self.done = self.path / "done.json"
         self.last = self.checkpoints / "last.pt"
         self.best_index = self.checkpoints / "best.json"
+        self.rule = self.checkpoints / f"{RULE_CHECKPOINT}.pt"
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.path)!r})"

@@ -26,9 +26,10 @@ from torchrl.collectors import Collector
 
 from safenav.preset import get_preset
 
-from .checkpoint import CheckpointError
+from .checkpoint import CheckpointError, save_checkpoint
 from .curriculum import METHODS, PROFILES, Curriculum, CurriculumError, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
 from .errors import InputError
+from .fast_ppo import DirectCollector, FastPolicy, MCUpdate, direct_update
 from .run_dir import N_BEST, RunDir, config_hash  # noqa: F401 (N_BEST: re-exported)
 from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
     ArtifactTrainArgs,
@@ -37,7 +38,7 @@ from .train_config import (  # noqa: F401 (re-exported: the config lives in a to
     TrainConfig,
     parse_args,
 )
-from .train_logging import EpisodeStats, RunLog, progress_bar
+from .train_logging import AuthorsRule, EpisodeStats, RunLog, progress_bar
 from .utils_ppo import (
     ResumableEnv,
     TrainingError,
@@ -103,9 +104,11 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
     torch.manual_seed(cfg.seed)
     actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
                                                        preset.n_actions)
-    policy = collection_policy(actor_net)
+    policy = collection_policy(actor_net) if cfg.engine == "torchrl" else FastPolicy(actor_net)
     stats = EpisodeStats(cfg.num_envs)
     best, step = _resume_networks(run, state, actor_net, critic_net, stats)
+    threshold = cfg.rule_success_e2e if len(curriculum.stages) == 1 else cfg.rule_success_curriculum
+    rule = _resume_rule(run, state, threshold, curriculum.stage_bounds()[-1][0])
     meta = {"preset": preset.name, "obs_size": preset.sensor.obs_size, "n_actions": preset.n_actions,
             "hidden": list(preset.hidden_layers), "method": curriculum.name, "seed": cfg.seed,
             "config_hash": chash}
@@ -119,16 +122,28 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
                            shortest_paths=False)
         optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg, freeze_critic=stage.freeze_critic,
                                previous=optim)
-        adv, loss_module = make_loss(actor, critic, cfg)
         mid_stage = _resume_stage(run, cfg, state, step, start, env, optim, stats)
-        collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
-                              auto_register_policy_transforms=False)
+        if cfg.engine == "direct":
+            adv, loss_module = None, MCUpdate(actor_net, critic_net, optim, cfg)
+            collector = DirectCollector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step)
+        else:
+            adv, loss_module = make_loss(actor, critic, cfg)
+            collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
+                                  auto_register_policy_transforms=False)
         _seed_stage(state if mid_stage else None, stage_torch_seed(cfg.seed, i))  # after the collector is built
+        stage_rule = rule if i == last else None
         progress.pbar.set_description(f"{curriculum.name} s{cfg.seed} {i}:{stage.room}")
         progress.start()
         for data in collector:
             progress.collected()
-            stats.update(data)
+            ended = stats.update(data) if cfg.engine == "torchrl" else \
+                stats.update_arrays(data.reward, data.done, data.success, data.collision)
+            nets = {"meta": {**meta, "stage": i, "room": stage.room, "step": step},
+                    "actor": actor_net, "critic": critic_net}
+            # The rule sees each episode when it ends: those that end before the batch's last step with the
+            # networks that collected it, those at its last step after the update (their loop updates first).
+            t_last = data.shape[1] - 1 if cfg.engine == "torchrl" else data.action.shape[1] - 1
+            _apply_rule(run, stage_rule, [o for t, o in ended if t < t_last], step, nets)
             losses = _update(data, adv, loss_module, optim, cfg, collector, f"step {step}, stage {i} ({stage.room})")
             step += data.numel()
             rates = stats.rates()
@@ -136,10 +151,11 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
             progress.pbar.set_postfix(success=f"{rates['rolling_success']:.2f}", refresh=False)
             nets = {"meta": {**meta, "stage": i, "room": stage.room, "step": step},
                     "actor": actor_net, "critic": critic_net}
+            _apply_rule(run, stage_rule, [o for t, o in ended if t == t_last], step, nets)
             if i == last and not math.isnan(rates["rolling_success"]):
                 best = run.keep_best(best, step, rates["rolling_success"], nets)
             if step % cfg.checkpoint_every == 0 or step == end:
-                _checkpoint(run, nets, optim, env, stats, best, run_info, i, stage.room, step, end)
+                _checkpoint(run, nets, optim, env, stats, best, run_info, i, stage.room, step, end, stage_rule)
                 if stop_after is not None and step >= stop_after:
                     collector.shutdown()
                     progress.pbar.close()
@@ -152,6 +168,8 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
     log.close()
     summary = {"method": curriculum.name, "seed": cfg.seed, "profile": cfg.profile, "steps": step,
                "config_hash": chash, **progress.summary(), "final": stats.rates(), "best": best}
+    if rule is not None:
+        summary["authors_rule"] = {**rule.summary(), "file": run.rule.name if rule.saved else None}
     run.write_done(summary)
     return summary
 
@@ -181,6 +199,34 @@ def _resume_networks(run: RunDir, state: dict | None, actor_net: torch.nn.Module
     return state["best"], state["step"]
 
 
+def _resume_rule(run: RunDir, state: dict | None, threshold: float | None, last_start: int) -> AuthorsRule | None:
+    """The authors' rule of the last stage (None when the learner has none), as the checkpoint left it.
+
+    Its file is put back as the checkpoint knew it: rewritten from the network the rule's state holds, or
+    removed when the rule had saved none by then (a kill can fall between a save and the next checkpoint).
+    """
+    if threshold is None:
+        return None
+    rule = AuthorsRule(threshold)
+    if state is not None and state["step"] > last_start and state.get("authors_rule") is not None:
+        rule.load_state_dict(state["authors_rule"])
+    if state is not None:
+        if rule.saved is not None:
+            save_checkpoint(run.rule, **rule.payload())
+        elif run.rule.exists():
+            run.rule.unlink()
+    return rule
+
+
+def _apply_rule(run: RunDir, rule: AuthorsRule | None, outcomes: list[int], step: int, nets: dict[str, Any]) -> None:
+    """Feed ended episodes to the authors' rule; when it saves, write its file (atomically) with `nets`."""
+    if rule is None or not outcomes:
+        return
+    fired = rule.observe(outcomes)
+    if fired is not None:
+        save_checkpoint(run.rule, **rule.save(*fired, step, nets))
+
+
 def _resume_stage(run: RunDir, cfg: TrainConfig, state: dict | None, step: int, start: int, env: ResumableEnv,
                   optim: torch.optim.Optimizer, stats: EpisodeStats) -> bool:
     """Set up a stage's env, optimizer and statistics; True when it goes on mid-way from the checkpoint."""
@@ -201,6 +247,8 @@ def _update(data, adv, loss_module, optim: torch.optim.Optimizer, cfg: TrainConf
             where: str) -> dict[str, float]:
     """One PPO update; a failed one stops the collector and names the step and stage."""
     try:
+        if cfg.engine == "direct":
+            return direct_update(data, loss_module, optim, cfg)
         return ppo_update(data, adv, loss_module, optim, cfg)
     except TrainingError as e:
         collector.shutdown()
@@ -220,11 +268,12 @@ def _seed_stage(state: dict | None, seed: int) -> None:
 
 def _checkpoint(run: RunDir, nets: dict[str, Any], optim: torch.optim.Optimizer, env: ResumableEnv,
                 stats: EpisodeStats, best: list[dict], run_info: dict[str, Any], stage: int, room: str,
-                step: int, end: int) -> None:
+                step: int, end: int, rule: AuthorsRule | None) -> None:
     """last.pt with all that --resume needs (and the stage's own file at its end)."""
+    extra = {} if rule is None else {"authors_rule": rule.state_dict()}
     run.save(nets, {"optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
                     "episodes": env.episode_state(with_actions=step != end), "stats": stats.state_dict(),
-                    "best": best, "step": step, "stage_index": stage, "config": run_info},
+                    "best": best, "step": step, "stage_index": stage, "config": run_info, **extra},
              stage_end=(stage, room) if step == end else None)
 
 

@@ -72,6 +72,14 @@ class TrainConfig:
     """Freeze the critic's layers too (False = actor only); a stage's own freeze_critic overrides it."""
     optimizer_scope: str = "stage"
     """"stage": a fresh Adam per stage over the trainable parameters; "run": one Adam for the whole curriculum (the authors')."""
+    engine: str = "torchrl"
+    """"torchrl": TorchRL's Collector and ClipPPOLoss; "direct": a plain collection loop and a hand-written update
+    (the same algorithm, other float rounding, about twice as fast; Monte-Carlo returns only)."""
+    rule_success_e2e: Optional[float] = None  # noqa: UP045 (tyro: see TrainArgs.curriculum)
+    """The authors' checkpoint rule for a one-stage run: checkpoints/authors-rule.pt is the last network saved when
+    the success over the last 100 ended episodes, checked every 100 episodes, is at least this and the best so far."""
+    rule_success_curriculum: Optional[float] = None  # noqa: UP045
+    """The same rule's threshold for a curriculum of several stages (checked in its last stage)."""
     checkpoint_every: int = 120_000
     """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
     threads: int = 1
@@ -108,7 +116,10 @@ class TrainConfig:
         }
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name in rules:
+            if f.name in ("rule_success_e2e", "rule_success_curriculum"):
+                if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= 1):
+                    raise ConfigError(f"{f.name} must be a number in [0, 1] or None (no rule), got {v!r}")
+            elif f.name in rules:
                 kind, ok, rng = rules[f.name]
                 typed = isinstance(v, int) if kind == "an integer" else \
                     isinstance(v, int | float) and math.isfinite(v)
@@ -137,9 +148,12 @@ class TrainConfig:
             raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
                              f"frames_per_batch={self.frames_per_batch}")
         for name, known in (("learner", tuple(LEARNERS)), ("returns", ("gae", "mc")),
-                            ("optimizer_scope", ("stage", "run"))):
+                            ("optimizer_scope", ("stage", "run")), ("engine", ("torchrl", "direct"))):
             if getattr(self, name) not in known:
                 raise ConfigError(f"{name} must be one of {list(known)}, got {getattr(self, name)!r}")
+        if self.engine == "direct" and self.returns != "mc":
+            raise ConfigError("engine 'direct' runs the authors' update (returns 'mc', full-batch steps); "
+                              f"returns {self.returns!r} needs engine 'torchrl'")
 
 
 # -- command line --------------------------------------------------------------

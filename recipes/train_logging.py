@@ -43,16 +43,22 @@ class EpisodeStats:
         self.running = np.zeros(num_envs)
         self.window.clear()
 
-    def update(self, data) -> None:
-        """Fold one [N, T] batch in, time step by time step."""
+    def update(self, data) -> list[tuple[int, int]]:
+        """Fold one [N, T] TorchRL batch in; the episodes that ended in it (see `update_arrays`)."""
+        shape = data.shape
+        return self.update_arrays(*(data["next", k].reshape(shape).numpy()
+                                    for k in ("reward", "done", "success", "collision")))
+
+    def update_arrays(self, reward: np.ndarray, done: np.ndarray, success: np.ndarray,
+                      collision: np.ndarray) -> list[tuple[int, int]]:
+        """Fold one batch in, (N, T) arrays, time step by time step; the ended episodes as (t, outcome),
+        in the order they ended (by time step, then slot)."""
         # Imported here, not at the top: artifact.tracking imports this module without the simulator.
         from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
 
-        reward = data["next", "reward"].reshape(data.shape).numpy().astype(np.float64)
-        done = data["next", "done"].reshape(data.shape).numpy()
-        success = data["next", "success"].reshape(data.shape).numpy()
-        collision = data["next", "collision"].reshape(data.shape).numpy()
-        for t in range(data.shape[1]):
+        reward = reward.astype(np.float64)
+        ended = []
+        for t in range(reward.shape[1]):
             self.running += reward[:, t]
             for k in np.flatnonzero(done[:, t]):
                 outcome = OUTCOME_SUCCESS if success[k, t] else OUTCOME_COLLISION if collision[k, t] else OUTCOME_TIMEOUT
@@ -60,6 +66,8 @@ class EpisodeStats:
                 self.totals[0] += 1
                 self.totals[outcome] += 1
                 self.running[k] = 0.0
+                ended.append((t, outcome))
+        return ended
 
     def rates(self) -> dict[str, float]:
         from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT
@@ -91,6 +99,79 @@ class EpisodeStats:
         self.running = np.array(_numpy(s["running"]), np.float64)
         self.window = deque([(int(o), float(r)) for o, r in s["window"]], maxlen=WINDOW)
         self.totals = np.array(_numpy(s["totals"]), np.int64)
+
+
+RULE_EVERY = 100
+"""Episodes between two checks of the authors' rule: their `i_episode % 100 == 0`, with i_episode counting every
+episode of the room from 0, checks after its 1st, 101st, 201st, ... episode."""
+
+
+class AuthorsRule:
+    """The authors' checkpoint rule (their train_e2e.py and train_CL.py), over one room's episodes.
+
+    Their rolling success is the number of successes among the last WINDOW episodes that ended in a crash
+    or at the goal (timeouts never enter the list), divided by WINDOW even while fewer have ended. It is
+    checked every RULE_EVERY episodes, timeouts counted; when it is >= `threshold` and >= the best saved so
+    far, the networks are saved and it becomes the best. The network they released is the last one saved.
+    `saved` keeps that network (state dicts) with where it was saved, so a checkpoint can carry it.
+    """
+
+    def __init__(self, threshold: float):
+        self.threshold = float(threshold)
+        self.episodes = 0  # of this room, timeouts included
+        self.window: deque = deque(maxlen=WINDOW)  # 1 goal, 0 crash
+        self.best = 0.0
+        self.checks = self.fired = 0
+        self.saved: dict | None = None  # {"episode", "rolling_success", "step", "meta", "actor", "critic"}
+
+    def observe(self, outcomes: list[int]) -> tuple[int, float] | None:
+        """Fold ended episodes in (safenav.world OUTCOME_* codes, in the order they ended); (episode,
+        rolling success) of the last check among them that saves, None when none does."""
+        from safenav.world import OUTCOME_SUCCESS, OUTCOME_TIMEOUT
+
+        fire = None
+        for outcome in outcomes:
+            if outcome != OUTCOME_TIMEOUT:
+                self.window.append(int(outcome == OUTCOME_SUCCESS))
+            self.episodes += 1
+            if (self.episodes - 1) % RULE_EVERY == 0:
+                self.checks += 1
+                success = sum(self.window) / WINDOW
+                if success >= self.threshold and success >= self.best:
+                    self.best, fire = success, (self.episodes, success)
+                    self.fired += 1
+        return fire
+
+    def save(self, episode: int, success: float, step: int, nets: dict[str, Any]) -> dict[str, Any]:
+        """Keep `nets` ({"meta", "actor", "critic"}: modules) as the rule's network; the checkpoint payload."""
+        self.saved = {"episode": episode, "rolling_success": success, "step": step, "meta": dict(nets["meta"]),
+                      "actor": {k: v.detach().clone() for k, v in nets["actor"].state_dict().items()},
+                      "critic": {k: v.detach().clone() for k, v in nets["critic"].state_dict().items()}}
+        return self.payload()
+
+    def payload(self) -> dict[str, Any]:
+        """The saved network as `save_checkpoint` arguments: meta, actor and critic state dicts, the rule's record."""
+        s = self.saved
+        return {"meta": s["meta"], "actor": s["actor"], "critic": s["critic"],
+                "authors_rule": {"threshold": self.threshold, "episode": s["episode"],
+                                 "rolling_success": s["rolling_success"], "step": s["step"]}}
+
+    def summary(self) -> dict[str, Any]:
+        """What done.json records: the threshold, the checks, and where the kept network was saved (None: never)."""
+        s = self.saved
+        return {"threshold": self.threshold, "episodes": self.episodes, "checks": self.checks, "fired": self.fired,
+                "best": self.best, "saved": None if s is None else
+                {k: s[k] for k in ("episode", "rolling_success", "step")}}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Tensors and plain data: everything the rule's future depends on."""
+        return {"threshold": self.threshold, "episodes": self.episodes, "window": list(self.window),
+                "best": self.best, "checks": self.checks, "fired": self.fired, "saved": self.saved}
+
+    def load_state_dict(self, s: dict[str, Any]) -> None:
+        self.threshold, self.episodes, self.best = float(s["threshold"]), int(s["episodes"]), float(s["best"])
+        self.window = deque((int(v) for v in s["window"]), maxlen=WINDOW)
+        self.checks, self.fired, self.saved = int(s["checks"]), int(s["fired"]), s["saved"]
 
 
 def _numpy(x: Any) -> np.ndarray:

@@ -63,9 +63,23 @@ class ResumableEnv(SafeNavBatchEnv):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         out = super()._step(tensordict)
-        if self._actions is not None:
-            self._actions.append(tensordict.get("action").numpy().astype(np.uint8))  # < 256 actions (checked)
+        self.log_actions(tensordict.get("action").numpy())
         return out
+
+    def log_actions(self, actions: np.ndarray) -> None:
+        """Append one step's actions (N,) to the stage's log (what a checkpoint replays)."""
+        if self._actions is not None:
+            self._actions.append(actions.astype(np.uint8))  # < 256 actions (checked)
+
+    def first_reset(self) -> None:
+        """The collector's first full reset, for a collector that steps `world` itself: the restored
+        episodes when `restore_on_next_reset` was called, else a new episode in every slot."""
+        self._reset(None)
+
+    def respawn(self, slots: np.ndarray) -> None:
+        """New episodes in `slots` (whose episodes ended), as the collector's masked reset draws them."""
+        self.world.reset_slots(slots, [self._rngs[k] for k in slots])
+        self.world.observe(slots)
 
     def episode_state(self, *, with_actions: bool = True) -> dict:
         """Everything that decides the future of the running episodes, as tensors and plain data.
@@ -254,6 +268,9 @@ def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: 
                    freeze_critic: bool | None = None, previous: torch.optim.Adam | None = None) -> torch.optim.Adam:
     """Freeze a stage's layers; return the Adam that trains the stage.
 
+    `cfg.engine == "direct"` takes torch's fused Adam (one kernel per parameter, the same update
+    rule, other rounding); the TorchRL engine keeps the foreach Adam its results were made with.
+
     `optimizer_scope="stage"`: a fresh Adam over the trainable parameters only;
     frozen parameters are not in it at all (Adam's moments would otherwise keep
     moving them after their gradient stops). `optimizer_scope="run"` (the authors'
@@ -266,9 +283,11 @@ def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: 
         if previous is not None:
             return previous
         actor_params, critic_params = list(actor_net.parameters()), list(critic_net.parameters())
+    groups = [{"params": actor_params, "lr": cfg.lr}, {"params": critic_params, "lr": cfg.critic_lr}]
+    if cfg.engine == "direct":
+        return torch.optim.Adam(groups, lr=cfg.lr, fused=True)
     # foreach: the same per-element arithmetic as the single-tensor loop (bit-identical, tested), fewer calls
-    return torch.optim.Adam([{"params": actor_params, "lr": cfg.lr},
-                             {"params": critic_params, "lr": cfg.critic_lr}], lr=cfg.lr, foreach=True)
+    return torch.optim.Adam(groups, lr=cfg.lr, foreach=True)
 
 
 # -- one PPO update ----------------------------------------------------------
