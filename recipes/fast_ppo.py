@@ -94,20 +94,24 @@ def _ppo_rows(logits, value, action, old_logp, ret, lo, hi, c_ent, c_val, d_logi
     """
     n, k = logits.shape
     inv_n = 1.0 / n
+    lp = np.empty(k)  # the row's log-probabilities
+    pr = np.empty(k)  # and probabilities
     for i in range(n):
         m = logits[i, 0]
         for j in range(1, k):
             m = max(m, logits[i, j])
         s = 0.0
         for j in range(k):
-            s += math.exp(np.float64(logits[i, j]) - m)
-        lse = m + math.log(s)
+            pr[j] = math.exp(np.float64(logits[i, j]) - m)
+            s += pr[j]
+        log_s = math.log(s)
         ent = 0.0
         for j in range(k):
-            lj = logits[i, j] - lse
-            ent -= math.exp(lj) * lj
+            lp[j] = logits[i, j] - m - log_s
+            pr[j] /= s
+            ent -= pr[j] * lp[j]
         a = action[i]
-        logp = logits[i, a] - lse
+        logp = lp[a]
         v = np.float64(value[i, 0])
         adv = ret[i] - v
         lw = logp - old_logp[i]
@@ -116,9 +120,7 @@ def _ppo_rows(logits, value, action, old_logp, ret, lo, hi, c_ent, c_val, d_logi
         g2 = math.exp(lwc) * adv
         d_lw = -g1 * inv_n if g1 <= g2 else 0.0
         for j in range(k):
-            lj = logits[i, j] - lse
-            pj = math.exp(lj)
-            d = c_ent * inv_n * pj * (lj + ent) - d_lw * pj
+            d = c_ent * inv_n * pr[j] * (lp[j] + ent) - d_lw * pr[j]
             if j == a:
                 d += d_lw
             d_logits[i, j] = d
@@ -181,6 +183,7 @@ class MCUpdate:
         self.out = [torch.empty(n, layers[-1].out_features) for layers in self.nets]
         self.d_hidden = [[torch.empty(n, lin.out_features) for lin in layers[:-1]] for layers in self.nets]
         self.d_out = [torch.empty(n, layers[-1].out_features) for layers in self.nets]
+        self.grad_in = [torch.empty(layers[0].in_features, layers[0].out_features) for layers in self.nets]
         self._rows = n
 
     def __call__(self, batch: Batch) -> np.ndarray:
@@ -225,37 +228,44 @@ class MCUpdate:
     @torch.no_grad()
     def _backward(self, x: torch.Tensor) -> None:
         """Gradients into each trainable parameter's .grad; frozen ones keep a zero gradient (or none)."""
-        for layers, hidden, d_hidden, d_out in zip(self.nets, self.hidden, self.d_hidden, self.d_out, strict=True):
+        for k, (layers, hidden, d_hidden, d_out) in enumerate(zip(self.nets, self.hidden, self.d_hidden, self.d_out,
+                                                                  strict=True)):
             d = d_out  # the loss's gradient w.r.t. layer j's output, before its tanh
+            sums = None  # d's column sums, where the tanh-gradient pass made them
             for j in range(len(layers) - 1, -1, -1):
-                lin = layers[j]
+                w, b = layers[j].weight, layers[j].bias
                 below = hidden[j - 1] if j else x
-                if lin.weight.requires_grad:
-                    torch.mm(d.t(), below, out=_grad(lin.weight))
+                if not w.requires_grad:
+                    _zero_grad(w)
+                elif j == 0:  # the input layer's odd width (53): x^T d and a transposed copy is faster (measured)
+                    _grad(w).copy_(torch.mm(below.t(), d, out=self.grad_in[k]).t())
                 else:
-                    _zero_grad(lin.weight)
-                if lin.bias.requires_grad:
-                    torch.sum(d, 0, out=_grad(lin.bias))
+                    torch.mm(d.t(), below, out=_grad(w))
+                if not b.requires_grad:
+                    _zero_grad(b)
+                elif sums is None:
+                    torch.sum(d, 0, out=_grad(b))
                 else:
-                    _zero_grad(lin.bias)
+                    _grad(b).copy_(torch.from_numpy(sums))
                 if not any(p.requires_grad for m in layers[:j] for p in m.parameters()):
                     for m in layers[:j]:  # frozen from here down: nothing below needs the chain rule
                         for p in m.parameters():
                             _zero_grad(p)
                     break
-                d = _tanh_grad_(torch.mm(d, lin.weight, out=d_hidden[j - 1]), below)
+                d = torch.mm(d, w, out=d_hidden[j - 1])
+                sums = np.zeros(d.shape[1])
+                _tanh_grad(d.numpy(), below.numpy(), sums)
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
-def _tanh_grad_flat(d: np.ndarray, y: np.ndarray) -> None:  # pragma: no cover (compiled)
-    for i in range(d.size):
-        d[i] *= 1 - y[i] * y[i]
-
-
-def _tanh_grad_(d: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """d *= 1 - y^2 in place: a gradient through tanh, from tanh's output y (both contiguous float32)."""
-    _tanh_grad_flat(d.view(-1).numpy(), y.view(-1).numpy())
-    return d
+def _tanh_grad(d: np.ndarray, y: np.ndarray, sums: np.ndarray) -> None:  # pragma: no cover (compiled)
+    """d *= 1 - y^2 in place (a gradient through tanh, from its output y), and d's column sums (float64)."""
+    n, m = d.shape
+    for i in range(n):
+        for j in range(m):
+            v = d[i, j] * (1 - y[i, j] * y[i, j])
+            d[i, j] = v
+            sums[j] += v
 
 
 def _grad(p: nn.Parameter) -> torch.Tensor:
@@ -360,6 +370,9 @@ class FastPolicy:
                        for lin in self.linears]
 
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.act(obs)
+
+    def act(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(actions int64 (N,), their log-probabilities float32 (N,)) for float32 observations (N, obs)."""
         h = obs
         for w, b in self.layers[:-1]:
