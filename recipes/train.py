@@ -6,7 +6,8 @@
 Output under --out (the layout is safenav_recipes.run_dir's): config.json, metrics.csv
 (one row per 6000-step update), checkpoints/last.pt (every checkpoint_every steps and at
 every stage end), checkpoints/stage-<i>-<room>.pt, checkpoints/best-<k>.pt + best.json
-(the five best of the last stage by rolling success), and done.json, written last.
+(the five best of the last stage by rolling success), checkpoints/authors-rule.pt (learners
+with the authors' checkpoint rule: the last network it saved), and done.json, written last.
 """
 
 from __future__ import annotations

@@ -74,7 +74,7 @@ class TrainConfig:
     """"stage": a fresh Adam per stage over the trainable parameters; "run": one Adam for the whole curriculum (the authors')."""
     engine: str = "torchrl"
     """"torchrl": TorchRL's Collector and ClipPPOLoss; "direct": a plain collection loop and a hand-written update
-    (the same algorithm, other float rounding, about twice as fast; Monte-Carlo returns only)."""
+    (the same algorithm, other float rounding, faster: docs/speed.md; Monte-Carlo returns only)."""
     rule_success_e2e: Optional[float] = None  # noqa: UP045 (tyro: see TrainArgs.curriculum)
     """The authors' checkpoint rule for a one-stage run: checkpoints/authors-rule.pt is the last network saved when
     the success over the last 100 ended episodes, checked every 100 episodes, is at least this and the best so far."""

@@ -30,6 +30,7 @@ from safenav_recipes.train import ConfigError, TrainConfig, train  # noqa: E402
 from safenav_recipes.train_logging import WINDOW, AuthorsRule  # noqa: E402
 
 AUTHORS = replace(TrainConfig(), **learner_overrides("authors"), preset="released")
+torch.set_num_threads(AUTHORS.threads)  # as training runs (more threads only spin on these small tensors)
 
 
 def _nets(seed: int = 0, preset: str = "released"):
