@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from safenav.world import OUTCOME_COLLISION, OUTCOME_SUCCESS
+from safenav.world import OUTCOME_COLLISION, OUTCOME_NONE, OUTCOME_SUCCESS
 
 # -- tanh ------------------------------------------------------------------------
 
@@ -45,29 +45,32 @@ _CLAMP, _TINY = np.float32(7.90531110763549805), np.float32(4e-4)
 _FAST = {"nnan", "ninf", "nsz", "contract"}
 
 
+@numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+def _tanh(x0):  # pragma: no cover (compiled)
+    a1, a3, a5, a7, a9, a11, a13 = _A
+    b0, b2, b4, b6 = _B
+    x = -_CLAMP if x0 < -_CLAMP else x0
+    x = _CLAMP if x > _CLAMP else x
+    x2 = x * x
+    p = x2 * a13 + a11
+    p = x2 * p + a9
+    p = x2 * p + a7
+    p = x2 * p + a5
+    p = x2 * p + a3
+    p = x2 * p + a1
+    q = x2 * b6 + b4
+    q = x2 * q + b2
+    q = x2 * q + b0
+    return x0 if abs(x0) < _TINY else x * p / q
+
+
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
 def _bias_tanh(a: np.ndarray, b: np.ndarray) -> None:  # pragma: no cover (compiled)
     """a[i, j] = tanh(a[i, j] + b[j]) in place (a: (n, m) C-contiguous float32)."""
-    a1, a3, a5, a7, a9, a11, a13 = _A
-    b0, b2, b4, b6 = _B
     n, m = a.shape
     for i in range(n):
         for j in range(m):
-            x0 = a[i, j] + b[j]
-            x = -_CLAMP if x0 < -_CLAMP else x0
-            x = _CLAMP if x > _CLAMP else x
-            x2 = x * x
-            p = x2 * a13 + a11
-            p = x2 * p + a9
-            p = x2 * p + a7
-            p = x2 * p + a5
-            p = x2 * p + a3
-            p = x2 * p + a1
-            q = x2 * b6 + b4
-            q = x2 * q + b2
-            q = x2 * q + b0
-            y = x * p / q
-            a[i, j] = x0 if abs(x0) < _TINY else y
+            a[i, j] = _tanh(a[i, j] + b[j])
 
 
 def bias_tanh_(t: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
@@ -366,24 +369,40 @@ class FastPolicy:
     def refresh(self) -> None:
         """Take the actor's current weights (`DirectCollector` does at every batch: the networks of the
         last update collect it, as the authors' frozen copy of the policy made at each update)."""
-        self.layers = [(np.ascontiguousarray(lin.weight.detach().numpy().T), lin.bias.detach().numpy().copy())
-                       for lin in self.linears]
+        self.weights = tuple(np.ascontiguousarray(lin.weight.detach().numpy().T) for lin in self.linears)
+        self.biases = tuple(lin.bias.detach().numpy().copy() for lin in self.linears)
 
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.act(obs)
 
     def act(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(actions int64 (N,), their log-probabilities float32 (N,)) for float32 observations (N, obs)."""
-        h = obs
-        for w, b in self.layers[:-1]:
-            h = h @ w
-            _bias_tanh(h, b)
-        w, b = self.layers[-1]
-        logits = h @ w + b
-        n = len(logits)
+        n = len(obs)
         action, log_prob = np.empty(n, np.int64), np.empty(n, np.float32)
-        _sample_rows(logits, torch.empty(logits.shape).exponential_(1).numpy(), action, log_prob)
+        draws = torch.empty(n, self.linears[-1].out_features).exponential_(1).numpy()
+        _act_rows(np.ascontiguousarray(obs, np.float32), self.weights, self.biases, draws, action, log_prob)
         return action, log_prob
+
+
+@numba.njit(cache=True, fastmath=_FAST, error_model="numpy", boundscheck=False)
+def _act_rows(obs, weights, biases, draws, action, log_prob):  # pragma: no cover (compiled)
+    """The MLP (weights transposed, (in, out); tanh between layers) on each row, then `_sample_rows`."""
+    n = obs.shape[0]
+    h = obs
+    last = len(weights) - 1
+    for layer in range(last + 1):
+        w, b = weights[layer], biases[layer]
+        fan_in, fan_out = w.shape
+        out = np.zeros((n, fan_out), np.float32)
+        for i in range(n):
+            for k in range(fan_in):
+                x = h[i, k]
+                for j in range(fan_out):
+                    out[i, j] += x * w[k, j]
+            for j in range(fan_out):
+                out[i, j] = out[i, j] + b[j] if layer == last else _tanh(out[i, j] + b[j])
+        h = out
+    _sample_rows(h, draws, action, log_prob)
 
 
 @dataclass
@@ -439,24 +458,26 @@ class DirectCollector:
         if hasattr(self.policy, "refresh"):
             self.policy.refresh()
         n = w.n
-        obs = np.empty((n, t_max, w.obs.shape[1]), np.float32)
-        action = np.empty((n, t_max), np.int64)
-        log_prob = np.empty((n, t_max), np.float32)
-        reward = np.empty((n, t_max), np.float32)
-        flags = np.empty((4, n, t_max), bool)  # terminated, done, success, collision
+        # time-major while collecting (each step writes whole rows), slot-major (N, T) in the batch
+        obs = np.empty((t_max, n, w.obs.shape[1]), np.float32)
+        action = np.empty((t_max, n), np.int64)
+        log_prob = np.empty((t_max, n), np.float32)
+        reward = np.empty((t_max, n), np.float32)
+        outcome = np.empty((t_max, n), np.int8)  # what SafeNavBatchEnv's done flags are made of
         for t in range(t_max):
-            o = w.obs
-            obs[:, t] = o
-            a, lp = self.policy(o)
-            action[:, t], log_prob[:, t] = a, lp
-            env.log_actions(a)
-            r = w.step(a)
-            reward[:, t] = r.reward
-            flags[0, :, t] = r.terminated
-            flags[1, :, t] = r.terminated | r.truncated
-            flags[2, :, t] = w.outcome == OUTCOME_SUCCESS
-            flags[3, :, t] = w.outcome == OUTCOME_COLLISION
+            obs[t] = w.obs
+            action[t], log_prob[t] = self.policy(obs[t])
+            env.log_actions(action[t])
+            reward[t] = w.step(action[t]).reward
+            outcome[t] = w.outcome
             ended = np.flatnonzero(w.needs_reset)
             if len(ended):
                 env.respawn(ended)
-        return Rollout(obs, action, log_prob, reward, *flags)
+
+        def slots(x):
+            return np.ascontiguousarray(x.swapaxes(0, 1))
+
+        outcome = slots(outcome)
+        success, collision = outcome == OUTCOME_SUCCESS, outcome == OUTCOME_COLLISION
+        return Rollout(slots(obs), slots(action), slots(log_prob), slots(reward), success | collision,
+                       outcome != OUTCOME_NONE, success, collision)
