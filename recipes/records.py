@@ -51,6 +51,9 @@ FIELDS: tuple[AddedField, ...] = (
     AddedField("curriculum", None, ("train",), 1),
     AddedField("robot", None, ("profile", "train", "evaluate", "states", "run"), 2),
     AddedField("properties", None, ("profile", "verify", "states", "readings"), 2),
+    AddedField("engine", "torchrl", ("run",), 2),
+    AddedField("rule_success_e2e", None, ("run",), 2),
+    AddedField("rule_success_curriculum", None, ("run",), 2),
 )
 
 
