@@ -48,8 +48,8 @@ class NavWorld:
         self.n = len(self.rooms)
         self.preset = preset
         self.lidar = lidar
-        self.scene = RoomScene(self.rooms, preset.control_period / preset.physics_substeps,
-                               beam_range=preset.sensor.max_range)
+        self.scene = self._make_scene(self.rooms, preset.control_period / preset.physics_substeps,
+                                      preset.sensor.max_range)
         sensor = preset.sensor
         self.beam_angles = np.radians(np.asarray(sensor.beam_angles_deg, np.float64))
         self.caster = LidarCaster.from_scene(
@@ -92,6 +92,10 @@ class NavWorld:
         self._reward_terms = (float(r.progress_scale),
                               1.0 if r.progress_unit == "metre" else float(sensor.goal_distance_scale),
                               float(r.reach), float(r.crash), int(preset.max_steps))
+
+    def _make_scene(self, rooms: list[RoomSpec], timestep: float, beam_range: float) -> RoomScene:
+        """The SAPIEN scene of the world's slots (a study of other physics builds its own here)."""
+        return RoomScene(rooms, timestep, beam_range=beam_range)
 
     # -- episodes -------------------------------------------------------------
 

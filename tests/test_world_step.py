@@ -216,3 +216,20 @@ def test_bench_env_prints_each_ratio_beside_its_limit():
     text = subprocess.run([sys.executable, "-m", "safenav_artifact.cli", "bench", "env", "--num-envs", "2",
                            "--seconds", "0.2"], capture_output=True, text=True, timeout=300, check=True).stdout
     assert "world_vs_physx_limit" in text and "env_vs_world " in text
+
+
+def test_bench_env_physx_settings_plays_the_same_episodes_in_each_variant():
+    import argparse
+
+    from safenav_artifact.benchmarks import physx_settings
+
+    args = argparse.Namespace(preset="paper", settings_rooms="baseEnv", episodes=6, num_envs=4, checkpoint=None)
+    r = physx_settings.run(args)
+    assert r["current_repeats_bit_for_bit"], "the current world must replay its episodes to the bit"
+    assert set(r["variants"]) == set(physx_settings.VARIANTS)
+    cur = r["variants"]["current"]
+    assert cur["same_outcome"] == cur["same_steps"] == 1.0 and cur["pose_parted_m_p90"] == 0.0
+    for v, row in r["variants"].items():
+        assert row["episodes"] == 6 and row["physx_step_us"] > 0 and 0 <= row["same_outcome"] <= 1, v
+    # Another solver or robot model moves the robots: some pose parts from the current world's.
+    assert r["variants"]["rigid-body-locked-axes"]["pose_parted_m_p90"] > 0

@@ -12,6 +12,9 @@ drift of the host's speed touches both alike.
   `NavWorld.reset_slots` for the same episodes, limit 1.2.
 - steps per second per core of the env, against the goal of 60,000, and of one room whose lidar calls
   PhysX once per beam (the reference caster).
+
+`--physx-settings` measures PhysX's own settings instead (safenav_artifact.benchmarks.physx_settings):
+what each would save per step and how far it would move paired episodes.
 """
 
 from __future__ import annotations
@@ -35,6 +38,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=5.0,
                    help="CPU seconds to measure the world and the env together, and again the PhysX-lidar env "
                         "(default: 5)")
+    p.add_argument("--physx-settings", action="store_true",
+                   help="measure PhysX's settings instead: per variant the cost of a step and how far paired "
+                        "episodes part from the current world's")
+    p.add_argument("--episodes", type=int, default=500,
+                   help="with --physx-settings: paired episodes per room and variant (default: 500)")
+    p.add_argument("--settings-rooms", default="finalEnv,envTest1",
+                   help="with --physx-settings: comma-separated rooms (default: finalEnv,envTest1)")
+    p.add_argument("--checkpoint", default=None,
+                   help="with --physx-settings: the policy that plays the episodes (default: the committed paper "
+                        "run's E2E seed-0 best checkpoint, else a seeded untrained network)")
 
 
 class _Timed:
@@ -174,8 +187,13 @@ def run(args: argparse.Namespace) -> dict:
     from safenav_artifact.errors import BadInput
     from safenav_artifact.pipeline import cpu_type
 
-    if args.num_envs < 1 or not args.seconds > 0:
-        raise BadInput("--num-envs must be at least 1 and --seconds positive")
+    if args.num_envs < 1 or not args.seconds > 0 or args.episodes < 1:
+        raise BadInput("--num-envs and --episodes must be at least 1 and --seconds positive")
+    if args.physx_settings:
+        from . import physx_settings
+
+        return {"cpu": cpu_type()["model"], "load_average_before": [round(x, 2) for x in os.getloadavg()],
+                **physx_settings.run(args), "load_average_after": [round(x, 2) for x in os.getloadavg()]}
     torch.manual_seed(0)
     np.random.seed(0)
     out = {"room": args.room, "preset": args.preset, "num_envs": args.num_envs, "cpu": cpu_type()["model"],
