@@ -91,6 +91,14 @@ def run_from_args(args: argparse.Namespace) -> EvalResult:
 
 
 def _print_table(result: EvalResult) -> None:
+    _print_rows(result)
+    missing = sum(int(r.get("deviation_missing", 0)) for r in result.summary)
+    if missing:
+        print(f"note: {missing} successful episode(s) have no finite shortest path, so no deviation; "
+              "the deviation means leave them out (summary column deviation_missing)")
+
+
+def _print_rows(result: EvalResult) -> None:
     from rich.console import Console
     from rich.table import Table
     from rich.text import Text

@@ -248,3 +248,45 @@ def test_bench_evaluate_reports_its_rates(ckpts, capsys):
     # Steady rate and tail measured apart, in every room.
     assert doc["steady_steps_per_s"] > 0 and doc["tail_s_per_task"] > 0 and 0 < doc["tail_share"] < 1
     assert len(doc["per_room"]) == 6 and doc["projected_paper_minutes"] > 0
+
+
+# -- deviation: a missing shortest path never becomes a number ------------------
+
+
+def test_success_without_a_finite_shortest_path_has_no_deviation_and_is_counted(small_result):
+    """A success whose shortest path is inf or NaN gets deviation NaN (not 0), the summary counts it as missing
+    and its mean is over the others; a mean over a non-finite value is refused, not filtered."""
+    import pyarrow as pa
+
+    from safenav_recipes.evaluation import check_policy, mean_ci
+    from safenav_recipes.evaluation.summary import episode_deviation, summarize
+
+    success = np.array([True, True, True, False])
+    dev = episode_deviation(success, np.array([10.0, 37.8, 5.0, 3.0]), np.array([1.0, 1.0, 1.0, 1.0]),
+                            np.array([11.0, math.inf, math.nan, 4.0]))
+    assert dev[0] == 1.0 and np.isnan(dev[1:]).all()
+    with pytest.raises(ValueError, match="not finite"):
+        mean_ci(np.array([1.0, math.nan]))
+
+    # Untrained actors rarely succeed: call three episodes of the first checkpoint successes, one without a path.
+    table = small_result.episodes
+    outcome = np.asarray(table["outcome"].to_pylist(), dtype=object)
+    outcome[:3] = "success"
+    sp = table["shortest_path"].to_numpy().copy()
+    sp[0] = math.inf
+    dev = episode_deviation(outcome == "success", table["path_length"].to_numpy(),
+                            table["final_goal_distance"].to_numpy(), sp)
+    broken = table
+    for name, values in (("outcome", pa.array(outcome.tolist(), pa.string())), ("shortest_path", pa.array(sp)),
+                         ("deviation", pa.array(dev))):
+        broken = broken.set_column(broken.schema.get_field_index(name), name, values)
+    hit = table["checkpoint"][0].as_py()
+    sources = [check_policy(c["path"]) for c in small_result.meta["checkpoints"]]
+    rows = summarize(broken, sources, [get_room(r) for r in SMALL.rooms], SMALL)
+    for r in rows:
+        missing = 1 if r["checkpoint"] == hit else 0
+        assert r["deviation_missing"] == missing
+        assert r["deviation_n"] == r["successes"] - missing
+    r = next(r for r in rows if r["checkpoint"] == hit)
+    kept = dev[(np.asarray(broken["checkpoint"].to_pylist()) == hit) & np.isfinite(dev)]
+    assert r["deviation_mean"] == pytest.approx(kept.mean(), rel=1e-12)

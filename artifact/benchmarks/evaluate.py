@@ -275,7 +275,7 @@ PHASES = {
         "reset_slots": "resets: NavWorld.reset_slots (PhysX poses)",
         "park": "resets: NavWorld.park (tail slots)",
     },
-    "safenav.shortest_path:ShortestPaths": {"length": "shortest path (shapely visibility, networkx Dijkstra)"},
+    "safenav.shortest_path:ShortestPaths": {"length": "shortest path (exact tangent graph)"},
     "safenav_recipes.evaluation.rollout": {"episode_spawn": "spawns: draw_spawn",
                                            "action_uniforms": "spawns: action uniforms"},
     "safenav_recipes.evaluation.rollout:_Slots": {"actions": "action selection (per-policy rows, inverse-CDF draw)",

@@ -2,7 +2,9 @@
 
 - Rates (success, collision, timeout) come with 95% Clopper-Pearson intervals.
 - Deviation is (path_length + final_goal_distance) / shortest_path, over successful episodes,
-  with a 95% Student t interval of its mean.
+  with a 95% Student t interval of its mean. A successful episode without a finite positive
+  shortest path has no deviation (NaN, never 0 or inf); its row counts it (`deviation_missing`)
+  and the mean leaves it out.
 - Rooms are ordered by obstacle area, as the paper orders them (`RoomSpec.difficulty`).
 """
 
@@ -47,9 +49,8 @@ def episode_table(parts: Sequence[tuple[str, dict[str, np.ndarray]]], sources: S
     order = np.lexsort((data["episode"], data["seed"], rix, data["policy"]))
     data = {c: v[order] for c, v in data.items()}
     rix = rix[order]
-    success = data["outcome"] == OUTCOME_SUCCESS
-    with np.errstate(divide="ignore", invalid="ignore"):
-        deviation = (data["path_length"] + data["final_goal_distance"]) / data["shortest_path"]
+    deviation = episode_deviation(data["outcome"] == OUTCOME_SUCCESS, data["path_length"],
+                                  data["final_goal_distance"], data["shortest_path"])
     names = np.array([s.path for s in sources], dtype=object)
     name_of = {OUTCOME_NONE: "none", **OUTCOMES}
     outcome_names = np.array([name_of[code] for code in range(len(name_of))], dtype=object)  # index: the code
@@ -63,11 +64,22 @@ def episode_table(parts: Sequence[tuple[str, dict[str, np.ndarray]]], sources: S
         "path_length": data["path_length"],
         "shortest_path": data["shortest_path"],
         "final_goal_distance": data["final_goal_distance"],
-        "deviation": np.where(success, deviation, np.nan),
+        "deviation": deviation,
         "episode_return": data["episode_return"],
         "start_x": data["start_x"], "start_y": data["start_y"], "start_yaw": data["start_yaw"],
         "goal_x": data["goal_x"], "goal_y": data["goal_y"],
     })
+
+
+def episode_deviation(success: np.ndarray, path_length: np.ndarray, final_goal_distance: np.ndarray,
+                      shortest_path: np.ndarray) -> np.ndarray:
+    """(path_length + final_goal_distance) / shortest_path for successful episodes with a finite positive
+    shortest path; NaN for every other episode (a missing path never turns into a deviation of 0)."""
+    sp = np.asarray(shortest_path, np.float64)
+    ok = np.asarray(success, bool) & np.isfinite(sp) & (sp > 0)
+    out = np.full(len(sp), np.nan)
+    out[ok] = (np.asarray(path_length)[ok] + np.asarray(final_goal_distance)[ok]) / sp[ok]
+    return out
 
 
 def rate_ci(k: int, n: int) -> tuple[float, float, float]:
@@ -79,9 +91,11 @@ def rate_ci(k: int, n: int) -> tuple[float, float, float]:
 
 
 def mean_ci(x: np.ndarray) -> tuple[float, float, float]:
-    """Mean and its 95% Student t interval (NaN bounds with fewer than two values)."""
+    """Mean and its 95% Student t interval (NaN bounds with fewer than two values); every value must be
+    finite: the caller decides what a missing one means, so none is dropped here unseen."""
     x = np.asarray(x, np.float64)
-    x = x[np.isfinite(x)]
+    if not np.isfinite(x).all():
+        raise ValueError(f"mean_ci: {int((~np.isfinite(x)).sum())} of {len(x)} values are not finite")
     if len(x) == 0:
         return math.nan, math.nan, math.nan
     m = float(x.mean())
@@ -121,9 +135,10 @@ def summarize(episodes: pa.Table, sources: Sequence[PolicySource], rooms: Sequen
                 row.update({f"{o}es" if o == "success" else f"{o}s": k, f"{o}_rate": rate,
                             f"{o}_ci_low": lo, f"{o}_ci_high": hi})
             dev = deviation[sel & (outcome == "success")]
-            m, lo, hi = mean_ci(dev)
+            m, lo, hi = mean_ci(dev[np.isfinite(dev)])
             row.update({"deviation_mean": m, "deviation_ci_low": lo, "deviation_ci_high": hi,
                         "deviation_n": int(np.isfinite(dev).sum()),
+                        "deviation_missing": int((~np.isfinite(dev)).sum()),
                         "mean_steps": float(steps[sel].mean()) if n else math.nan})
             rows.append(row)
     return rows
