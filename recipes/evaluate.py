@@ -31,7 +31,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The evaluation options, shared by this script and `artifact evaluate`."""
-    p.add_argument("checkpoints", nargs="+", metavar="CHECKPOINT",
+    p.add_argument("checkpoints", nargs="*", metavar="CHECKPOINT",
                    help="safenav checkpoints (.pt), ONNX actors (.onnx, any batch dimension), or the authors' "
                         "released networks authors:e2e, authors:tol, authors:ft (released preset)")
     p.add_argument("--rooms", type=_names, default=TEST_ROOMS,
@@ -42,9 +42,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=0, help="worker processes (default 0 = automatic)")
     p.add_argument("--num-envs", type=int, default=64, help="room slots stepped together (default 64)")
     p.add_argument("--preset", default="paper", help="preset of ONNX actors (default paper)")
-    p.add_argument("--out", required=True, help="output folder: episodes.parquet, summary.csv, summary.json")
+    p.add_argument("--out", help="output folder: episodes.parquet, summary.csv, summary.json (required with checkpoints)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fix = p.add_argument_group("bringing earlier evaluation files up to date (instead of CHECKPOINT and --out)")
+    fix.add_argument("--recompute-paths", metavar="FOLDER",
+                     help="recompute every episode's shortest path, deviation and the summaries' deviations from the "
+                          "stored starts and goals, without simulating (FOLDER: an evaluation folder or a results "
+                          "folder, every eval/*/)")
+    fix.add_argument("--final-poses-for", metavar="FOLDER",
+                     help="record the final pose of every episode by running the evaluations of FOLDER again with "
+                          "their own settings; a folder that has them is skipped, so an interrupted run resumes")
+    fix.add_argument("--jobs", type=int, default=1, help="evaluation folders filled at once (default 1; one core each)")
 
 
 def config_from_args(args: argparse.Namespace) -> EvalConfig:
@@ -55,11 +64,23 @@ def config_from_args(args: argparse.Namespace) -> EvalConfig:
                       onnx_preset=args.preset)
 
 
-def run_from_args(args: argparse.Namespace) -> EvalResult:
-    """Evaluate, write the result files, print the summary; input errors propagate."""
+def run_from_args(args: argparse.Namespace) -> EvalResult | None:
+    """Evaluate, write the result files, print the summary (or bring earlier files up to date); input errors
+    propagate."""
     from .evaluation import EvaluationError, evaluate, write_results
     from .run_lock import OutFolderError, check_out_folder
 
+    fixing = [o for o, v in (("--recompute-paths", args.recompute_paths), ("--final-poses-for", args.final_poses_for))
+              if v]
+    if fixing:
+        if args.checkpoints or args.out or len(fixing) > 1:
+            raise EvaluationError(f"{fixing[0]} takes no CHECKPOINT, no --out and no other such option")
+        _update_folders(args)
+        return None
+    if not args.checkpoints:
+        raise EvaluationError("no checkpoints given")
+    if not args.out:
+        raise EvaluationError("--out is required: the folder for episodes.parquet, summary.csv and summary.json")
     try:
         check_out_folder(args.out)  # before the episodes run, not when their results are written
     except OutFolderError as e:
@@ -88,6 +109,45 @@ def run_from_args(args: argparse.Namespace) -> EvalResult:
         _print_table(result)
         print(f"wrote {', '.join(str(p) for p in paths.values())}")
     return result
+
+
+def _update_folders(args: argparse.Namespace) -> None:
+    """--recompute-paths / --final-poses-for: each evaluation folder in turn (or --jobs at once)."""
+    from .evaluation import EvaluationError
+    from .evaluation.replay import eval_folders, fill_final_poses, recompute_shortest_paths
+
+    if args.jobs < 1:
+        raise EvaluationError(f"--jobs must be at least 1, got {args.jobs}")
+    folders = eval_folders(args.recompute_paths or args.final_poses_for)
+    work = recompute_shortest_paths if args.recompute_paths else fill_final_poses
+    if args.final_poses_for:
+        from .evaluation.replay import read_settings
+
+        for f in folders:  # every checkpoint found before anything runs
+            read_settings(f)
+    if args.jobs == 1 or len(folders) == 1:
+        done = (work(f) for f in folders)
+    else:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(min(args.jobs, len(folders)))  # SAPIEN scenes do not survive fork
+        done = pool.imap(work, folders)
+    for r in done:
+        print(json.dumps(r) if args.json else _update_line(r), flush=True)
+
+
+def _update_line(r: dict) -> str:
+    if "paths_changed" in r:
+        moved = "; ".join(f"{m['room']} {m['before']:.4f} -> {m['after']:.4f} (n {m['n_before']} -> {m['n_after']})"
+                          for m in r["rows_moved"])
+        return (f"{r['folder']}: {r['paths_changed']} of {r['episodes']} shortest paths changed, "
+                f"{r['infinite_before']} infinite before, {r['infinite_after']} after; deviation means: "
+                + (moved or "unchanged"))
+    if not r["filled"]:
+        return f"{r['folder']}: has final poses already ({r['episodes']} episodes)"
+    return (f"{r['folder']}: final poses of {r['episodes']} episodes recorded in {r['seconds']:.0f} s "
+            f"({r['bit_identical']} bit-identical reruns, {r['same_episode']} the same episode within "
+            f"rounding, {r['diverged_without_pose']} diverged: no pose)")
 
 
 def _print_table(result: EvalResult) -> None:

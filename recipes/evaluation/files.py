@@ -76,14 +76,22 @@ def summary_document(result: EvalResult, episodes_sha256: str | None = None) -> 
 
 def write_results(result: EvalResult, out_dir: str | Path) -> dict[str, Path]:
     """Write episodes.parquet, summary.csv and summary.json into `out_dir`, each atomically."""
+    return rewrite_results(out_dir, result.episodes, result.summary, result.meta)
+
+
+def rewrite_results(out_dir: str | Path, episodes: pa.Table, summary: list[dict[str, Any]],
+                    meta: dict[str, Any]) -> dict[str, Path]:
+    """Write an episode table, its summary rows and the record of how they were made (summary.json's other
+    keys) into `out_dir`, each file atomically, summary.json last."""
     out = Path(out_dir)
     paths = {"episodes": out / EPISODES_FILE, "summary_csv": out / SUMMARY_CSV, "summary_json": out / SUMMARY_JSON}
     with atomic_path(paths["episodes"]) as tmp:
-        pq.write_table(result.episodes, tmp)
+        pq.write_table(episodes, tmp)
         digest = file_sha256(tmp)
-    write_text(paths["summary_csv"], _csv(result.summary))
+    write_text(paths["summary_csv"], _csv(summary))
     # Written last: a summary.json names the episode file (by hash) that it summarises.
-    write_json(paths["summary_json"], summary_document(result, digest))
+    doc = {**meta, "summary": summary, "episodes_file": EPISODES_FILE, "episodes_sha256": digest}
+    write_json(paths["summary_json"], _json_safe(doc))
     umask = os.umask(0)
     os.umask(umask)
     for p in paths.values():  # the temporary files were private (mkstemp); results are for reading

@@ -68,6 +68,7 @@ def episode_table(parts: Sequence[tuple[str, dict[str, np.ndarray]]], sources: S
         "episode_return": data["episode_return"],
         "start_x": data["start_x"], "start_y": data["start_y"], "start_yaw": data["start_yaw"],
         "goal_x": data["goal_x"], "goal_y": data["goal_y"],
+        "final_x": data["final_x"], "final_y": data["final_y"], "final_yaw": data["final_yaw"],
     })
 
 
@@ -108,6 +109,15 @@ def mean_ci(x: np.ndarray) -> tuple[float, float, float]:
     return m, float(lo), float(hi)
 
 
+def deviation_stats(dev: np.ndarray) -> dict[str, Any]:
+    """The summary's deviation fields from the deviations of one row's successful episodes (NaN: no path)."""
+    dev = np.asarray(dev, np.float64)
+    finite = np.isfinite(dev)
+    m, lo, hi = mean_ci(dev[finite])
+    return {"deviation_mean": m, "deviation_ci_low": lo, "deviation_ci_high": hi,
+            "deviation_n": int(finite.sum()), "deviation_missing": int((~finite).sum())}
+
+
 def summarize(episodes: pa.Table, sources: Sequence[PolicySource], rooms: Sequence[RoomSpec],
               config: EvalConfig) -> list[dict[str, Any]]:
     """One row per (checkpoint, room); rooms ordered by obstacle area, as the paper orders them."""
@@ -134,11 +144,7 @@ def summarize(episodes: pa.Table, sources: Sequence[PolicySource], rooms: Sequen
                 rate, lo, hi = rate_ci(k, n)
                 row.update({f"{o}es" if o == "success" else f"{o}s": k, f"{o}_rate": rate,
                             f"{o}_ci_low": lo, f"{o}_ci_high": hi})
-            dev = deviation[sel & (outcome == "success")]
-            m, lo, hi = mean_ci(dev[np.isfinite(dev)])
-            row.update({"deviation_mean": m, "deviation_ci_low": lo, "deviation_ci_high": hi,
-                        "deviation_n": int(np.isfinite(dev).sum()),
-                        "deviation_missing": int((~np.isfinite(dev)).sum()),
-                        "mean_steps": float(steps[sel].mean()) if n else math.nan})
+            row.update(deviation_stats(deviation[sel & (outcome == "success")]))
+            row["mean_steps"] = float(steps[sel].mean()) if n else math.nan
             rows.append(row)
     return rows
