@@ -19,7 +19,8 @@ Files written before a field or key was added compare by what both hold, and say
 format"): config fields the config hash leaves out at their defaults (`HASH_NEUTRAL`) may be
 absent from one side; a last or stage checkpoint written before checkpoints held the stage's
 action log keeps its resume state (the episodes in flight, the world) in another layout, so it
-is left out, as is the optimizer's `foreach` option (how the update runs, not what it computes).
+is left out, an episode table written before final poses were recorded lacks final_x, final_y
+and final_yaw (and a summary.json's `final_poses` record of how they were filled in is left out), as is the optimizer's `foreach` option (how the update runs, not what it computes).
 Networks, optimizer moments, RNG states and every result file are always compared.
 
 Not compared: steps/ and manifest.json (times, machine, code version) and wandb's folders.
@@ -63,7 +64,8 @@ _SKIP = {
     "weights": frozenset({"out"}),
     "training": frozenset({"out"}) | _TIMING,
     "episodes": frozenset({"checkpoint"}),
-    "evaluation": frozenset({"checkpoint", "path", "episodes_sha256"}),
+    # final_poses: how an older evaluation's final poses were filled in later (a rerun on some machine).
+    "evaluation": frozenset({"checkpoint", "path", "episodes_sha256", "final_poses"}),
     "verification": frozenset(),
     "tables": frozenset(),
     "report": frozenset(),
@@ -77,6 +79,8 @@ _EQUAL_NOTES = {
     "tables": "every number equal, bytes differ",
     "report": "equal once step times are left out",
 }
+_ADDED_COLUMNS = ("final_x", "final_y", "final_yaw")
+"""Episode-table columns added after tables were first written (an older table lacks them)."""
 _LABELS = ("room", "seed", "episode", "property", "model", "file", "step")
 """Fields that name a row or list element in a difference's location."""
 _NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)\b")
@@ -586,6 +590,11 @@ def _parquet(c: _Collector, ref: Path, cand: Path, skip: frozenset[str]) -> None
     a, b = tables
     sa = {f.name: str(f.type) for f in a.schema if f.name not in skip}
     sb = {f.name: str(f.type) for f in b.schema if f.name not in skip}
+    later = sorted(k for k in _ADDED_COLUMNS if (k in sa) != (k in sb))
+    if later:  # a table written before these columns existed: compared by what both hold
+        c.left_out.append(", ".join(later) + " (columns absent on one side)")
+        skip = skip | set(later)
+        sa, sb = ({k: v for k, v in d.items() if k not in later} for d in (sa, sb))
     if sa != sb:
         for col in sorted(set(sa) | set(sb)):
             if sa.get(col) != sb.get(col):
