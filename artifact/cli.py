@@ -27,6 +27,7 @@ COMMANDS = {
     "reproduce-all": "reproduce_all",
     "compare": "compare",
     "summarize": "summarize",
+    "show-episode": "show_episode",
 }
 
 __all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "BadInput", "build_parser", "main"]

@@ -1,4 +1,5 @@
-"""Top-down pictures of a room: walls, obstacles, goal tile, robot, its beams, a scale bar and the name."""
+"""Top-down pictures of a room: walls, obstacles, goal tile, robot, its beams, a scale bar and the name;
+the room alone on a matplotlib axes in metres (for figures); an episode's frames."""
 
 from __future__ import annotations
 
@@ -31,10 +32,7 @@ def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 4
     ax.set_ylim(-oy, oy)
     ax.set_aspect("equal")
     ax.axis("off")
-    ax.add_patch(plt.Rectangle((-ox, -oy), 2 * ox, 2 * oy, color="#f4f1ea"))
-    for shape, color in [(w.footprint(), "#555555") for w in room.walls] + [
-        (b.footprint(), "#8c6d4f") for b in room.boxes] + [(s.footprint(), "#5f7fa8") for s in room.spheres]:
-        ax.add_patch(MplPolygon(np.asarray(shape.exterior.coords), closed=True, color=color))
+    draw_room_axes(ax, room)
     if goal is not None:
         gx, gy = room.goal_size
         ax.add_patch(plt.Rectangle((goal[0] - gx / 2, goal[1] - gy / 2), gx, gy, color="#2ca02c"))
@@ -59,6 +57,34 @@ def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 4
         fig.savefig(path, format="png")
     plt.close(fig)
     return image
+
+
+ROOM_COLORS = {"floor": "#f4f1ea", "wall": "#555555", "box": "#8c6d4f", "sphere": "#5f7fa8"}
+"""The colours every picture of a room uses."""
+
+
+def draw_room_axes(ax, room: RoomSpec, muted: bool = False) -> None:
+    """Floor, walls, boxes and spheres of `room` on a matplotlib axes in room coordinates (metres); `muted`
+    draws the obstacles paler, for data drawn over them."""
+    ox = room.interior[0] / 2 + room.wall_thickness
+    oy = room.interior[1] / 2 + room.wall_thickness
+    ax.add_patch(plt.Rectangle((-ox, -oy), 2 * ox, 2 * oy, color=ROOM_COLORS["floor"], zorder=0))
+    style = {"alpha": 0.55, "lw": 0} if muted else {}
+    for shape, color in [(w.footprint(), ROOM_COLORS["wall"]) for w in room.walls] + [
+            (b.footprint(), ROOM_COLORS["box"]) for b in room.boxes] + [
+            (s.footprint(), ROOM_COLORS["sphere"]) for s in room.spheres]:
+        ax.add_patch(MplPolygon(np.asarray(shape.exterior.coords), closed=True, color=color, zorder=1, **style))
+    ax.set_xlim(-ox, ox)
+    ax.set_ylim(-oy, oy)
+    ax.set_aspect("equal")
+
+
+def episode_frame(room: RoomSpec, pose, goal, beams, max_range: float, step: int, max_steps: int,
+                  outcome: str | None = None, title: str | None = None, size_px: int = 480) -> np.ndarray:
+    """One frame of an episode as the environment's rgb_array render draws it (`draw_room`), its label
+    naming the room (or `title`), the step counter and, on the last frame, the outcome."""
+    label = f"{title or room.name}\nstep {step}/{max_steps}" + (f"   {outcome}" if outcome else "")
+    return draw_room(room, pose=pose, goal=goal, beams=beams, size_px=size_px, label=label, max_range=max_range)
 
 
 def _scale_bar(ax, room: RoomSpec) -> None:

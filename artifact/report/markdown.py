@@ -16,7 +16,7 @@ from safenav_recipes.run_dir import RunDir
 from ..paper_numbers import METHOD_NAMES
 from . import claims as claim_rules
 from .data import FolderResults, load_folder
-from .figures import testing_figure, training_figure
+from .figures import behaviour_sections, testing_figure, training_figure
 from .reference_policies import measure_reference_claims
 from .tables import (
     NEAR_SDS,
@@ -180,7 +180,7 @@ def _write_markdown(res: FolderResults, t1, t2, claims, observations, reference,
               *(_readings_section(out, readings) if readings else []),
               "## Figures", "", "![training](figures/training.png)", "",
               "Training: rolling success in the room of each stage, median over seeds, band = min..max.", "",
-              "![testing](figures/testing.png)", ""]
+              "![testing](figures/testing.png)", "", *behaviour_sections(res)]
     lines += ["## Observations", "", *[f"- {o}" for o in observations], ""]
     if res.records:
         lines += ["## Wall time per step (from the step records)", "", "| step | seconds |", "|---|---|",
