@@ -190,10 +190,18 @@ _OUTCOME_MARKERS = {"success": ("*", 110), "collision": ("X", 70), "timeout": ("
 def _panels(n: int, width: float = 3.6, height: float = 3.75):
     cols = min(n, 3)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows + 0.5), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows + 1.4), squeeze=False)
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     return fig, list(axes.flat[:n])
+
+
+def _space(fig, legend: bool) -> None:
+    """Fixed margins in inches (tight_layout lets a lower row's two-line titles run into the row above): the
+    figure title on top, each panel's title and tick labels, the legend below."""
+    h, w = fig.get_figheight(), fig.get_figwidth()
+    fig.subplots_adjust(left=0.55 / w, right=1 - 0.1 / w, top=1 - 0.85 / h, bottom=(1.05 if legend else 0.5) / h,
+                        hspace=0.32, wspace=0.12)
 
 
 def _room_axes(ax, room, title: str) -> None:
@@ -204,6 +212,7 @@ def _room_axes(ax, room, title: str) -> None:
     ax.set_xlabel("x (m)", fontsize=8)
     ax.set_ylabel("y (m)", fontsize=8)
     ax.tick_params(labelsize=7)
+    ax.label_outer()  # one axis label per row and column: inner ones would run into the next panel's title
 
 
 def crash_points(res: FolderResults, cond: Condition, room: str) -> tuple[np.ndarray, int, int] | None:
@@ -242,9 +251,9 @@ def crash_maps(res: FolderResults) -> list[dict[str, Any]] | None:
         spec = get_room(room)
         for ax, c, (pts, n, k) in zip(axes, conds, data, strict=True):
             _room_axes(ax, spec, f"{c.label}: {k} collisions\nin {n:,} episodes")
-            ax.scatter(pts[:, 0], pts[:, 1], s=7, color=c.color, alpha=0.55, lw=0, zorder=3)
+            ax.scatter(pts[:, 0], pts[:, 1], s=9, color=c.color, alpha=0.6, lw=0, zorder=3)
         fig.suptitle(f"{room}: where the collision episodes ended (one dot each)", fontsize=10)
-        fig.tight_layout()
+        _space(fig, legend=False)
         save_figure(fig, res.out / "figures", CRASH_FILE.format(room=room))
         made.append({"room": room, "file": f"figures/{CRASH_FILE.format(room=room)}.png",
                      "collisions": {c.label: k for c, (_, _, k) in zip(conds, data, strict=True)},
@@ -338,9 +347,9 @@ def path_figures(res: FolderResults) -> list[dict[str, Any]]:
                     Patch(color="0.4", label="goal tile")]
         handles += [Line2D([], [], ls="", marker=m, markersize=8 if m == "*" else 6, color="0.3", markeredgecolor="black",
                            label=f"end: {o}") for o, (m, _) in _OUTCOME_MARKERS.items()]
-        fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.0))
+        fig.legend(handles=handles, loc="lower center", ncol=5, fontsize=8, frameon=False, bbox_to_anchor=(0.5, 0.005))
         fig.suptitle(f"{room}: the same {len(eps)} episodes (seed {seed}) for every method", fontsize=10)
-        fig.tight_layout(rect=(0, 0.07, 1, 1))
+        _space(fig, legend=True)
         save_figure(fig, res.out / "figures", PATHS_FILE.format(room=room))
         made.append({"room": room, "file": f"figures/{PATHS_FILE.format(room=room)}.png", "seed": seed,
                      "episodes": eps})
@@ -357,18 +366,18 @@ def behaviour_sections(res: FolderResults) -> list[str]:
     crashes = crash_maps(res)
     if crashes is None:
         lines += ["This folder's evaluation files were written before final poses were recorded, so it has no "
-                  f"crash maps yet: `artifact evaluate --final-poses-for {res.out.name}` (run from results/) reruns "
-                  "its evaluations with their own settings and adds them; then rerun the report.", ""]
+                  f"crash maps yet: `artifact evaluate --final-poses-for results/{res.out.name} --jobs 2` reruns "
+                  "its evaluations with their own settings and adds them (docs/evaluation.md); then rerun the "
+                  "report.", ""]
     else:
+        seeds = len(res.profile["train_seeds"])
         for c in crashes:
-            runs = {x.label: len(x.runs) for x in conds}
             per = "; ".join(f"{k}: {v} of {c['episodes'][k]:,}" for k, v in c["collisions"].items())
             lines += [f"![crashes in {c['room']}]({c['file']})", "",
                       f"{c['room']}: the room from above (walls grey, boxes brown, spheres blue) and one dot where "
                       f"each collision episode ended, per condition ({names}), from every evaluation episode: "
-                      f"{n_eval:,} episodes per evaluated network (trained methods: "
-                      + ", ".join(f"{k} {v} network(s)" for k, v in runs.items() if v > 1)
-                      + f"). Collisions: {per}."
+                      f"{n_eval:,} episodes per network, a trained method's {seeds} training seeds pooled. "
+                      f"Collisions: {per}."
                       + (f" {c['without_pose']} collision(s) have no final pose (their rerun went another way)."
                          if c["without_pose"] else ""), ""]
     lines += ["## Paths of fixed episodes", ""]
