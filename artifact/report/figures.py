@@ -295,7 +295,7 @@ def _traced_paths(res: FolderResults, conds: list[Condition]) -> dict[str, Any]:
     changed = False
     for c in conds:
         run = c.runs[0]
-        settings = read_settings(res.out / "eval" / run)
+        settings = None  # read (its checkpoints found) only when something must be traced
         sha = json.loads((res.out / "eval" / run / "summary.json").read_text())["checkpoints"][0]["sha256"]
         entry = data.get(run)
         if entry is None or entry.get("sha256") != sha:
@@ -304,6 +304,7 @@ def _traced_paths(res: FolderResults, conds: list[Condition]) -> dict[str, Any]:
             eps = path_episodes(room, seed, res.profile["eval_episodes"])
             if entry["rooms"].get(room, {}).get("episodes") == eps:
                 continue
+            settings = settings or read_settings(res.out / "eval" / run)
             got = replay(list(settings.paths), settings.config, room, [(0, seed, e) for e in eps])
             entry["rooms"][room] = {"seed": seed, "episodes": eps, "traces": [
                 {"episode": e, "outcome": got[(0, seed, e)].row["outcome"], "steps": got[(0, seed, e)].row["steps"],
