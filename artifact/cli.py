@@ -28,6 +28,7 @@ COMMANDS = {
     "compare": "compare",
     "summarize": "summarize",
     "numerics": "numerics",
+    "show-episode": "show_episode",
 }
 
 __all__ = ["COMMANDS", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "BadInput", "build_parser", "main"]

@@ -15,7 +15,7 @@ from safenav_recipes.atomic import write_json, write_text
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
 from . import claims as claim_rules
 from .data import FolderResults, load_folder
-from .figures import testing_figure, training_figure
+from .figures import behaviour_sections, testing_figure, training_figure
 from .lottery import lottery_lines, seed_lottery
 from .reference_policies import measure_reference_claims
 from .statistics import METHOD_SENTENCE
@@ -256,7 +256,7 @@ def _figures(r: Report) -> list[str]:
     for name, caption in FIGURES:
         if (r.out / "figures" / f"{name}.png").exists():
             lines += [f"![{name}](figures/{name}.png)", ""] + ([caption, ""] if caption else [])
-    return lines
+    return lines + behaviour_sections(r.res)
 
 
 def _observations_section(r: Report) -> list[str]:
