@@ -6,12 +6,14 @@
   through `ResumableEnv` (one full reset, then per step the policy, the world's step and a reset
   of the slots whose episode ended), so it draws the same spawns and the same `torch.multinomial`
   samples. Fed the same policy it returns the same batch, bit for bit (tested).
+- `FastPolicy` is the collection policy in one compiled call, drawing its actions as
+  `torch.multinomial` does, from the same generator.
 - `MCUpdate` is `_mc_update` (normalised Monte-Carlo returns, `epochs` full-batch gradient steps of
   the clipped PPO loss, critic MSE and entropy bonus, Adam) written out by hand: the forward pass of
-  both networks (their first layers as one matrix product), the loss and its gradient with respect
-  to the logits and the value in one compiled pass over the rows, and the backward pass as matrix
-  products. Its gradients are the autograd gradients of `ClipPPOLoss` up to float rounding (tested).
-- tanh is a rational approximation (`bias_tanh_`), at a tenth of `torch.tanh`'s cost here.
+  both networks, the loss and its gradient with respect to the logits and the value in one compiled
+  pass over the rows, and the backward pass as matrix products. Its gradients are the autograd
+  gradients of `ClipPPOLoss` up to float rounding (tested).
+- tanh is a rational approximation (`bias_tanh_`), at a fifth to a tenth of `torch.tanh`'s cost here.
 
 Float rounding differs from the TorchRL path (another tanh, other summation orders), so a run of
 either engine is its own run; each is bit-identical with itself.
@@ -41,8 +43,9 @@ _A = tuple(np.float32(v) for v in (4.89352455891786e-03, 6.37261928875436e-04, 1
 _B = tuple(np.float32(v) for v in (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04,
                                    1.19825839466702e-06))
 _CLAMP, _TINY = np.float32(7.90531110763549805), np.float32(4e-4)
-# Fused multiply-adds and no NaN/inf/signed-zero care, but exact division (no reciprocal approximation).
-_FAST = {"nnan", "ninf", "nsz", "contract"}
+# Fused multiply-adds and no care for the sign of zero; NaN and inf kept as IEEE has them (a NaN loss must show),
+# and exact division (no reciprocal approximation).
+_FAST = {"nsz", "contract"}
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
@@ -353,13 +356,13 @@ def _sample_rows(logits, exponential, action, log_prob):  # pragma: no cover (co
 
 
 class FastPolicy:
-    """The actor's sampled actions on a few rows, in numpy: `utils_ppo._SampleActions` without torch's calls.
+    """The actor's sampled actions on a few rows, compiled: `utils_ppo._SampleActions` without torch's calls.
 
-    The arithmetic of `MCUpdate` (float32 products, the same tanh, a float64 log-softmax), then the draw
+    float32 products, the tanh of `MCUpdate`, a float64 log-softmax, then the draw
     of `torch.multinomial(probs, 1, True)` (`_sample_rows`) on the exponential variates that call draws,
     drawn by the same call on torch's global generator: the same random numbers from the same stream, so
-    the same actions wherever the probabilities agree (tested against `torch.multinomial`). The weights are read where the optimizer writes them: each batch is collected
-    by the networks of the last update.
+    the same actions wherever the probabilities agree (tested against `torch.multinomial`). Each batch is
+    collected by the networks of the last update (`refresh`).
     """
 
     def __init__(self, actor_net: nn.Sequential):
