@@ -29,13 +29,15 @@ INPUT_ERRORS = {
     "safenav_artifact.compare.CompareError",
     "safenav_artifact.profiles.ProfileError",
     "safenav_recipes.evaluation.config.EvaluationError",
+    "safenav_recipes.evaluation.replay.FillError",
+    "safenav_artifact.report.data.ReportError",
 }
 # A failed run or an internal signal, not bad input: none may derive from InputError.
 OTHER_ERRORS = {
     "safenav_recipes.utils_ppo.TrainingError",
     "safenav_recipes.export_onnx.ExportMismatch",
     "safenav_recipes.verification.prove_mode._OutOfTime",
-    "safenav_artifact.compare._Unreadable",
+    "safenav_artifact.compare_files._Unreadable",
     "safenav_artifact.pipeline.StepFailed",
 }
 # Bad input as well, mapped to exit 2 by the commands that run it; a ValueError of its own.
