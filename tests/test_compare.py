@@ -177,7 +177,8 @@ def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_
     assert items["figures/training.png"]["status"] == "different"
     assert not items["figures/training.png"]["fatal"]
     assert doc["reproduced"] is True and doc["verdict"].startswith("verdict: REPRODUCED")
-    assert "figures and report: 1 of 5 differ" in doc["verdict"]
+    shown = len(list((quick_copy / "figures").iterdir())) + 1  # the figures and REPORT.md
+    assert f"figures and report: 1 of {shown} differ" in doc["verdict"]
     assert {i["status"] for f, i in items.items()
             if f not in ("runs/tol-s2/checkpoints/last.pt", "figures/training.png")} == {"byte-identical"}
 
@@ -417,3 +418,15 @@ def test_reproduce_all_fails_when_the_outputs_differ_from_the_reference(tiny, tm
                           str(tmp_path / "none")], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         f"error: reference {tmp_path / 'none'}: no such folder"]
+
+
+def test_an_episode_table_without_final_poses_compares_by_what_both_hold(quick_copy, tmp_path):
+    import pyarrow.parquet as pq
+
+    cand = _copy(quick_copy, tmp_path / "cand")
+    path = cand / "eval" / "tol-s1" / "episodes.parquet"
+    pq.write_table(pq.read_table(path).drop_columns(["final_x", "final_y", "final_yaw"]), path)
+    r = _artifact("compare", quick_copy, cand, "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    item = {i["file"]: i for i in json.loads(r.stdout)["items"]}["eval/tol-s1/episodes.parquet"]
+    assert item["status"] == "equal" and item["older_format"] and "final_x" in item["note"]

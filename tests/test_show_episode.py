@@ -57,17 +57,18 @@ def test_first_frame_is_the_environments_picture_of_the_start(ckpt, rows, tmp_pa
     """The GIF's first frame is `episode_frame` of the episode's start (the renderer of the env's rgb_array), up
     to the GIF's 64-colour palette."""
     by_episode, _ = rows
+    episode = min(by_episode, key=lambda e: by_episode[e]["steps"])
     out = tmp_path / "first.gif"
-    assert main(["show-episode", ckpt, *ARGS, "--seed", "0", "--episode", "0", "--out", str(out)]) == 0
+    assert main(["show-episode", ckpt, *ARGS, "--seed", "0", "--episode", str(episode), "--out", str(out)]) == 0
     room = get_room("envTest3")
-    spawn = episode_spawn(room, 0, 0)
+    spawn = episode_spawn(room, 0, episode)
     from safenav.world import NavWorld
 
     world = NavWorld([room], PAPER, shortest_paths=False)
     world.reset_slots(np.array([0]), spawns=[spawn])
     dist, _ = world.scan()
     want = episode_frame(room, world.pose[0], spawn.goal, (world.beam_angles, dist[0]), PAPER.sensor.max_range, 0,
-                         PAPER.max_steps, title="actor  envTest3  seed 0  episode 0", size_px=96).astype(int)
+                         PAPER.max_steps, title=f"actor  envTest3  seed 0  episode {episode}", size_px=96).astype(int)
     got = np.asarray(Image.open(out).convert("RGB")).astype(int)
     assert np.mean(np.abs(got - want)) < 6
 
@@ -75,11 +76,12 @@ def test_first_frame_is_the_environments_picture_of_the_start(ckpt, rows, tmp_pa
 def test_the_episode_of_an_evaluation_folder(ckpt, rows, tmp_path, capsys):
     """--eval reads the run's settings from its summary.json; a model it did not evaluate is refused (exit 2)."""
     by_episode, result = rows
+    episode = min(by_episode, key=lambda e: by_episode[e]["steps"])
     write_results(result, tmp_path / "eval")
     out = tmp_path / "e.gif"
-    code = main(["show-episode", ckpt, "--room", "envTest3", "--seed", "0", "--episode", "2", "--eval",
+    code = main(["show-episode", ckpt, "--room", "envTest3", "--seed", "0", "--episode", str(episode), "--eval",
                  str(tmp_path / "eval"), "--size", "96", "--out", str(out)])
-    assert code == 0 and len(_frames(out)) == by_episode[2]["steps"] + 1
+    assert code == 0 and len(_frames(out)) == by_episode[episode]["steps"] + 1
     assert main(["show-episode", "authors:tol", "--room", "envTest3", "--seed", "0", "--episode", "2", "--eval",
                  str(tmp_path / "eval"), "--out", str(tmp_path / "x.gif")]) == 2
     assert "is not one of the checkpoints" in capsys.readouterr().err
