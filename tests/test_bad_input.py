@@ -104,6 +104,14 @@ BAD_INPUT = [
     ("compare-missing-reference", ["compare", "{d}/nowhere", "{d}/nowhere2"], 2, "no such folder", []),
     ("compare-not-a-results-folder", ["compare", "{d}/a-folder.png", "{d}/a-folder.png"], 2,
      "not a results folder", []),
+    # show-episode: refused before any episode is replayed or a file written
+    ("show-episode-not-a-video", ["show-episode", "{d}/actor.pt", "--room", "baseEnv", "--seed", "0", "--episode", "0",
+                                  "--out", "{d}/v.avi"], 2, "must name a .gif or .mp4 file", ["v.avi"]),
+    ("show-episode-no-such-episode", ["show-episode", "{d}/actor.pt", "--room", "baseEnv", "--seeds", "0",
+                                      "--episodes", "2", "--seed", "0", "--episode", "5", "--out", "{d}/v.gif"], 2,
+     "is not an episode of the evaluation", ["v.gif"]),
+    ("evaluate-final-poses-of-nothing", ["evaluate", "--final-poses-for", "{d}/a-folder"], 2, "no episodes.parquet",
+     []),
     # summarize
     ("summarize-missing-folder", ["summarize", "--results", "{d}/nowhere"], 2, "no such folder", ["nowhere"]),
 ]
