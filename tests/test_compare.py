@@ -194,7 +194,8 @@ def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_
     assert items["figures/training.png"]["status"] == "different"
     assert not items["figures/training.png"]["fatal"]
     assert doc["reproduced"] is True and doc["verdict"].startswith("verdict: REPRODUCED")
-    assert "figures and report: 1 of 5 differ" in doc["verdict"]
+    shown = len(list((quick_copy / "figures").iterdir())) + 1  # the figures and REPORT.md
+    assert f"figures and report: 1 of {shown} differ" in doc["verdict"]
     assert {i["status"] for f, i in items.items()
             if f not in ("runs/tol-s2/checkpoints/last.pt", "figures/training.png")} == {"byte-identical"}
 
@@ -531,3 +532,15 @@ def test_one_training_seed_per_method_cannot_be_reproduced_statistically(tmp_pat
     assert not verdict.ok and "C1" in verdict.failing
     assert "one training seed per method" in checks["C1"].note
     assert checks["C2"].passed and checks["C2"].note == "the same values in both folders"
+
+
+def test_an_episode_table_without_final_poses_compares_by_what_both_hold(quick_copy, tmp_path):
+    import pyarrow.parquet as pq
+
+    cand = _copy(quick_copy, tmp_path / "cand")
+    path = cand / "eval" / "tol-s1" / "episodes.parquet"
+    pq.write_table(pq.read_table(path).drop_columns(["final_x", "final_y", "final_yaw"]), path)
+    r = _artifact("compare", quick_copy, cand, "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    item = {i["file"]: i for i in json.loads(r.stdout)["items"]}["eval/tol-s1/episodes.parquet"]
+    assert item["status"] == "equal" and item["older_format"] and "final_x" in item["note"]
