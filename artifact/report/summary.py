@@ -89,8 +89,10 @@ def _profile(folder: Path) -> dict[str, Any] | None:
 
 
 def discover(root: Path) -> list[Path]:
-    """The results folders under `root` made at the paper's budgets, by name."""
-    return [p for p in sorted(Path(root).iterdir()) if p.is_dir() and (_profile(p) or {}).get("train_profile") == "paper"]
+    """The results folders under `root` made at the paper's budgets, by name (hidden folders, such as a
+    pipeline's work in progress, left out)."""
+    return [p for p in sorted(Path(root).iterdir()) if p.is_dir() and not p.name.startswith(".")
+            and (_profile(p) or {}).get("train_profile") == "paper"]
 
 
 def conditions(folders: list[Path]) -> list[Condition]:
