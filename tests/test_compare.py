@@ -442,9 +442,10 @@ def test_reproduce_all_fails_when_the_outputs_differ_from_the_reference(tiny, tm
 
 @pytest.fixture(scope="module")
 def normalised(tmp_path_factory):
-    """results/paper-normalised without its weights and figures (the statistical verdict reads neither)."""
+    """results/paper-normalised without its weights and figure images (the statistical verdict reads neither; the
+    report reads the path figures' traced episodes, figures/paths.json)."""
     out = tmp_path_factory.mktemp("stat") / "reference"
-    shutil.copytree(ROOT / "results" / "paper-normalised", out, ignore=shutil.ignore_patterns("*.pt", "figures"))
+    shutil.copytree(ROOT / "results" / "paper-normalised", out, ignore=shutil.ignore_patterns("*.pt", "*.png", "*.pdf"))
     return out
 
 

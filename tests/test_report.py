@@ -198,7 +198,7 @@ def test_each_lottery_pair_is_the_paired_difference_of_its_two_networks(tmp_path
     from safenav_artifact.report.lottery import seed_lottery
 
     out = tmp_path / "quick"
-    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt", "figures"))
+    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt", "*.png", "*.pdf"))
     profile = json.loads((out / "manifest.json").read_text())["profile"]
     res = load_folder(out, profile)
     lottery = seed_lottery(res)
