@@ -171,14 +171,14 @@ def test_the_committed_results_are_finished_for_this_code(name, tmp_path, capsys
 
 
 def test_an_old_record_reruns_when_a_file_it_read_has_changed_since(tmp_path, capsys):
-    """A folder made before input hashes (results/quick), a profile with its own copy of tol.toml."""
-    work = _records_of(ROOT / "results" / "quick", tmp_path / "quick")
+    """A folder made before input hashes (results/paper-normalised), a profile with its own copy of tol.toml."""
+    work = _records_of(ROOT / "results" / "paper-normalised", tmp_path / "paper-normalised")
     (tmp_path / "mine").mkdir()
     tol = tmp_path / "mine" / "tol.toml"
     shutil.copy(ROOT / "recipes" / "curricula" / "tol.toml", tol)
-    profile = tmp_path / "quick.toml"
-    profile.write_text('base = "quick"\nmethods = ["e2e", "mine/tol.toml", "ft"]\n')
-    assert load_profile(profile).as_dict() == PROFILES["quick"].as_dict()
+    profile = tmp_path / "paper-normalised.toml"
+    profile.write_text('base = "paper-normalised"\nmethods = ["e2e", "mine/tol.toml", "ft"]\n')
+    assert load_profile(profile).as_dict() == PROFILES["paper-normalised"].as_dict()
     assert _runs(_plan(profile, work, capsys)) == set(), "the same content as the shipped file reran"
     _edit(tol, "freeze = [0, 1]", "freeze = [0, 1, 2]")
     plan = _plan(profile, work, capsys)
@@ -208,15 +208,22 @@ def test_the_frozen_hashes_are_the_shipped_files_of_the_last_code_without_input_
 # -- code made by another version --------------------------------------------------
 
 
+OLD_COMMIT = "ff1fa78e52612c06186a2c027179b422222b483f"
+"""A commit of this repository before its pipeline hashed input files."""
+
+
 def test_steps_made_by_other_code_are_named_and_rerun_on_request(tmp_path, capsys):
     work = _records_of(ROOT / "results" / "quick", tmp_path / "quick")
+    for record in (work / "steps").rglob("*.json"):  # as if an older commit had made every step
+        doc = json.loads(record.read_text())
+        record.write_text(json.dumps({**doc, "code_version": OLD_COMMIT}))
     assert main(["reproduce-all", "--profile", "quick", "--out", str(work), "--plan"]) == 0
     out = capsys.readouterr().out
     assert "37 of 37 steps were made by other code than this" in out and "reused as they are" in out
-    assert "37 steps by b1931060:" in out and "code files that differ: " in out
-    assert "skip  train/tol-s0  (made by b1931060)" in out
+    assert "37 steps by ff1fa78e:" in out and "code files that differ: " in out
+    assert "skip  train/tol-s0  (made by ff1fa78e)" in out
     plan = _plan("quick", work, capsys, "--rerun-changed-code")
-    assert len(_runs(plan)) == 37 and plan["train/e2e-s0"] == "run (made by other code (b1931060))"
+    assert len(_runs(plan)) == 37 and plan["train/e2e-s0"] == "run (made by other code (ff1fa78e))"
 
 
 # -- malformed profile files ---------------------------------------------------------

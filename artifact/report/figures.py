@@ -20,6 +20,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from safenav_recipes.atomic import atomic_path  # noqa: E402
+from safenav_recipes.errors import InputError  # noqa: E402
 
 from ..paper_numbers import E2E_TRAINING_SUCCESS, METHOD_NAMES  # noqa: E402
 from ..steps import REFERENCE_METHODS  # noqa: E402
@@ -304,7 +305,11 @@ def _traced_paths(res: FolderResults, conds: list[Condition]) -> dict[str, Any]:
             eps = path_episodes(room, seed, res.profile["eval_episodes"])
             if entry["rooms"].get(room, {}).get("episodes") == eps:
                 continue
-            settings = settings or read_settings(res.out / "eval" / run)
+            try:
+                settings = settings or read_settings(res.out / "eval" / run)
+            except InputError:  # its checkpoint is not in this folder: the path figures leave the condition out
+                data.pop(run, None)
+                break
             got = replay(list(settings.paths), settings.config, room, [(0, seed, e) for e in eps])
             entry["rooms"][room] = {"seed": seed, "episodes": eps, "traces": [
                 {"episode": e, "outcome": got[(0, seed, e)].row["outcome"], "steps": got[(0, seed, e)].row["steps"],
@@ -320,10 +325,10 @@ def path_figures(res: FolderResults) -> list[dict[str, Any]]:
     from safenav.room import get_room
     from safenav_recipes.evaluation.seeding import episode_spawn
 
-    conds = conditions(res)
-    data = _traced_paths(res, conds)
+    data = _traced_paths(res, conditions(res))
+    conds = [c for c in conditions(res) if set(res.rooms) <= set(data.get(c.runs[0], {}).get("rooms", {}))]
     made = []
-    for room in res.rooms:
+    for room in res.rooms if conds else []:
         spec = get_room(room)
         fig, axes = _panels(len(conds))
         first = data[conds[0].runs[0]]["rooms"][room]
