@@ -140,6 +140,8 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     ref = _copy(quick_copy, tmp_path / "ref")
     _set_cpu(ref, there)
     _set_cpu(cand, here)
+    _set_numerics(ref, None)  # two folders made without the numerics pin
+    _set_numerics(cand, None)
     r = _artifact("compare", ref, cand)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()
