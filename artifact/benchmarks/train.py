@@ -341,16 +341,20 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
             "gradient_steps_per_batch": cfg.epochs * (cfg.frames_per_batch // cfg.minibatch)}
 
 
+def _wrap_world(clock: Clock, w) -> None:
+    """Time the world's own phases of a collection step, the same for both engines."""
+    clock.wrap(w.scene.scene, "step", "collect: PhysX scene.step")
+    clock.wrap(w, "observe", "collect: lidar + observation")
+    clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
+
+
 def _wrap_phases(clock: Clock, env, policy, adv, loss_module, optim) -> None:
     """Time every phase of the TorchRL engine's collection and update (until `clock.restore()`)."""
     import torch
 
     from safenav_recipes import utils_ppo as U
 
-    w = env.world
-    clock.wrap(w.scene.scene, "step", "collect: PhysX scene.step")
-    clock.wrap(w, "observe", "collect: lidar + observation")
-    clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
+    _wrap_world(clock, env.world)
     clock.wrap(env, "_step", "collect: env _step (rest: TensorDict output)")
     clock.wrap(env, "_reset", "collect: env _reset (respawns)")
     clock.wrap(policy, "forward", "collect: policy (actor MLP, Categorical sample)")
@@ -366,10 +370,7 @@ def _wrap_direct(clock: Clock, env, policy, adv, update, optim) -> None:
     """Time every phase of the direct engine's collection and update (until `clock.restore()`)."""
     from safenav_recipes import fast_ppo as F
 
-    w = env.world
-    clock.wrap(w.scene.scene, "step", "collect: PhysX scene.step")
-    clock.wrap(w, "observe", "collect: lidar + observation")
-    clock.wrap(w, "step", "collect: NavWorld.step (rest: actions, reward, outcome)")
+    _wrap_world(clock, env.world)
     clock.wrap(env, "respawn", "collect: respawns")
     clock.wrap(policy, "act", "collect: policy (actor MLP, the multinomial draw)")
     clock.wrap(F, "mc_returns", "update: MC returns")
