@@ -15,11 +15,13 @@ import gymnasium as gym  # noqa: E402
 
 from . import errors  # noqa: E402, F401 (bound here also when safenav_recipes.errors loaded it first)
 from .errors import InputError  # noqa: E402
-from .preset import PAPER, PRESETS, RELEASED, Preset, get_preset  # noqa: E402
+from .preset import DEFAULT_ROBOT, PAPER, PRESETS, RELEASED, Preset, get_preset  # noqa: E402
+from .robots import RobotFileError, RobotSpec, load_robot, robot_names  # noqa: E402
 from .room import RoomFileError, RoomSpec, get_room, load_room, room_names  # noqa: E402
 
-__all__ = ["PAPER", "PRESETS", "RELEASED", "InputError", "Preset", "RoomFileError", "RoomSpec", "get_preset",
-           "get_room", "gym_id", "load_room", "room_names", "GYM_IDS"]
+__all__ = ["DEFAULT_ROBOT", "PAPER", "PRESETS", "RELEASED", "InputError", "Preset", "RobotFileError", "RobotSpec",
+           "RoomFileError", "RoomSpec", "get_preset", "get_room", "gym_id", "load_robot", "load_room", "robot_names",
+           "room_names", "GYM_IDS"]
 
 
 def gym_id(room: str) -> str:

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from .preset import PAPER, PRESETS, Preset, get_preset
-from .robots import RB_KAIROS
+from .robots import RobotSpec, robot_names
 from .room import RoomSpec, get_room
 from .spawn import Spawn
 from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
@@ -30,17 +30,17 @@ def _frames_per_second(preset: Preset) -> int:
 
 
 class SafeNavEnv(gym.Env):
-    """Mapless navigation of an RB-Kairos in one room of the paper.
+    """Mapless navigation of a robot (by default the paper's RB-Kairos) in one room of the paper.
 
     ## Description
 
-    A holonomic RB-Kairos base drives on the floor of one room: four border walls
+    A holonomic base drives on the floor of one room: four border walls
     around a free interior (48 x 48 m in the shipped rooms, walls 2 m thick and 5 m
     high), box obstacles and, in the test rooms, two spheres. It must reach a goal
     tile (1 x 1 m in the shipped rooms) without touching anything. It has no map: it
-    senses the room through a planar lidar mounted {lidar_height} m above the floor,
-    whose beams hit the boxes, walls and spheres, and the goal through its direction
-    and distance. The room is a SAPIEN (PhysX) scene; the base's x, y and yaw joints
+    senses the room through a planar lidar (the default robot's: {lidar_height} m above the
+    floor, {lidar_range} m beams), whose beams hit the boxes, walls and spheres, and the goal
+    through its direction and distance. The room is a SAPIEN (PhysX) scene; the base's x, y and yaw joints
     follow the action's velocity through stiff velocity drives, so a wall or obstacle
     stops it physically.
 
@@ -110,13 +110,16 @@ class SafeNavEnv(gym.Env):
     ```python
     import gymnasium as gym
     env = gym.make("safenav:SafeNav/FinalEnv-v0", preset="paper", max_steps=None,
-                   lidar="fast", render_mode=None)
+                   lidar="fast", render_mode=None, robot=None)
     ```
 
     - `room`: a shipped room's name (e.g. "finalEnv"), a room file (`*.toml`) or a
       `RoomSpec`; each Gymnasium id fixes a shipped room.
     - `preset`: a shipped preset's name ({preset_names}) or a `Preset`.
     - `max_steps`: the step limit, a positive integer; None keeps the preset's.
+    - `robot`: None (the preset's robot, {default_robot}), a shipped robot's name ({robot_names}),
+      a robot folder (`safenav.robots`) or a `RobotSpec`: its collider, lidar height and range
+      and drives replace the default's.
     - `lidar`: "fast" (a compiled caster over the room's shapes) or "physx" (one PhysX
       raycast per beam, the reference it is tested against).
     - `render_mode`: None or "rgb_array" (a top-down picture of the room, the robot,
@@ -141,13 +144,15 @@ class SafeNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": _frames_per_second(PAPER)}
 
     def __init__(self, room: str | RoomSpec = "finalEnv", preset: str | Preset = "paper",
-                 render_mode: str | None = None, lidar: str = "fast", max_steps: int | None = None):
+                 render_mode: str | None = None, lidar: str = "fast", max_steps: int | None = None,
+                 robot: str | RobotSpec | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.room = room if isinstance(room, RoomSpec) else get_room(room)
         base = preset if isinstance(preset, Preset) else get_preset(preset)
+        base = base if robot is None else base.with_robot(robot)
         self.preset = base if max_steps is None else replace(base, max_steps=positive_int("max_steps", max_steps))
-        # What a copy is rebuilt from (see __getstate__).
+        # What a copy is rebuilt from (see __getstate__); the robot travels inside the preset.
         self._init_args = {"room": self.room, "preset": base, "render_mode": render_mode, "lidar": lidar,
                            "max_steps": max_steps}
         self.metadata = {**type(self).metadata, "render_fps": _frames_per_second(self.preset)}
@@ -214,7 +219,8 @@ class SafeNavEnv(gym.Env):
 
         dist, _ = world.scan()
         return draw_room(self.room, pose=world.pose[0], goal=world.goal[0],
-                         beams=(world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range)
+                         beams=(world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range,
+                         robot=world.robot)
 
 
 # -- the preset-dependent parts of the class docstring, written from the presets themselves ---------
@@ -279,8 +285,11 @@ def _presets_doc(part, sep: str = "\n\n") -> str:
 
 
 SafeNavEnv.__doc__ = SafeNavEnv.__doc__.format(
-    lidar_height=_g(RB_KAIROS.lidar_height),
-    robot_size=f"{RB_KAIROS.width:.3f} x {RB_KAIROS.length:.3f}",
+    lidar_height=_g(PAPER.robot.lidar_height),
+    lidar_range=_g(PAPER.robot.lidar_range),
+    robot_size=f"{PAPER.robot.width:.3f} x {PAPER.robot.length:.3f}",
+    default_robot=f"`{PAPER.robot.name}`",
+    robot_names=", ".join(f"`{r}`" for r in robot_names()),
     n_actions=" or ".join(sorted({str(p.n_actions) for p in PRESETS.values()})),
     obs_size=" or ".join(sorted({str(p.sensor.obs_size) for p in PRESETS.values()})),
     preset_names=", ".join(f"`{name}`" for name in PRESETS),

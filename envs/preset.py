@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 from .errors import InputError
-from .robots import RB_KAIROS
+from .robots import RobotSpec, load_robot
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class SensorLayout:
     beam_angles_deg: tuple[float, ...]
     """Beam directions in the robot frame (0 = ahead, + = left), in observation order."""
     max_range: float
-    """Beam length in metres; a beam that hits nothing reads max_range."""
+    """Beam length in metres, the robot's lidar range; a beam that hits nothing reads max_range."""
     values_per_beam: int
     """1: normalised range only; 3: the build's (wall-hit flag, no-hit flag, range)."""
     goal_angle_encoding: str
@@ -137,8 +138,22 @@ class Preset:
     """Whether touching a sphere counts as a collision (paper: yes; build: no)."""
     hidden_layers: tuple[int, ...]
     """Hidden layer widths of the policy network used with this preset."""
+    robot: RobotSpec
+    """The robot: its collider, its lidar (the sensor's `max_range` is its range) and its drives."""
     notes: str = field(default="", compare=False)
     """Where the values come from."""
+
+    def __post_init__(self) -> None:
+        if self.sensor.max_range != self.robot.lidar_range:
+            raise ValueError(f"preset {self.name!r}: the sensor's max_range {self.sensor.max_range:g} m is not "
+                             f"robot {self.robot.name!r}'s lidar range {self.robot.lidar_range:g} m")
+
+    def with_robot(self, robot: str | Path | RobotSpec) -> Preset:
+        """This preset on another robot (a name, a robot folder or a spec): its beams reach that robot's range."""
+        spec = load_robot(robot)
+        if spec == self.robot:
+            return self
+        return replace(self, robot=spec, sensor=replace(self.sensor, max_range=spec.lidar_range))
 
     @property
     def n_actions(self) -> int:
@@ -176,22 +191,29 @@ def _released_beams() -> tuple[float, ...]:
     return tuple(angles)
 
 
-def _lidar(beam_angles_deg: tuple[float, ...], **readout) -> SensorLayout:
-    """The robot's planar lidar (its beam length), read out with these beams and `readout`'s encoding."""
-    return SensorLayout(beam_angles_deg=beam_angles_deg, max_range=RB_KAIROS.lidar_range, **readout)
+DEFAULT_ROBOT = "rb_kairos"
+"""The robot the shipped presets name: the paper's RB-Kairos (envs/robots/rb_kairos/)."""
+
+
+def _lidar(robot: RobotSpec, beam_angles_deg: tuple[float, ...], **readout) -> SensorLayout:
+    """`robot`'s planar lidar (its beam length), read out with these beams and `readout`'s encoding."""
+    return SensorLayout(beam_angles_deg=beam_angles_deg, max_range=robot.lidar_range, **readout)
+
+
+_ROBOT = load_robot(DEFAULT_ROBOT)
 
 
 FREE_DIAGONAL = 48.0 * math.sqrt(2.0)
 """Diagonal (m) of the rooms' free 48 x 48 m floor inside the walls: the longest robot-goal distance."""
 
-# The paper gives no speeds: ours are a brisk indoor speed, under the robot's top speed (RB_KAIROS.top_speed).
+# The paper gives no speeds: ours are a brisk indoor speed, under the robot's top speed (3 m/s).
 _LINEAR = 2.0  # m/s
 _ANGULAR = math.radians(90.0)  # rad/s
 
 PAPER = Preset(
     name="paper",
     # Goal distance over the room's free diagonal.
-    sensor=_lidar(_paper_beams(), values_per_beam=1, goal_angle_encoding="unit",
+    sensor=_lidar(_ROBOT, _paper_beams(), values_per_beam=1, goal_angle_encoding="unit",
                   goal_distance_scale=FREE_DIAGONAL),
     # Order chosen so the paper's Theta0 "[y3,y4] < [y0,y1,y2]" reads: when an
     # obstacle is on the left, strafe-left and turn-left lose to forward,
@@ -210,6 +232,7 @@ PAPER = Preset(
     max_steps=1000,
     spheres_end_episode=True,
     hidden_layers=(64, 64, 64),
+    robot=_ROBOT,
     notes="Paper text: 51 beams/360 deg, 53 inputs in [0,1], 3x64 tanh, -100/+300/10 per metre.",
 )
 # The paper's psi (d_{t-1} - d_t), psi = 10, names no unit for d. `paper` reads it per metre (the
@@ -226,7 +249,7 @@ RELEASED = Preset(
     name="released",
     # The build does not clip distance / 25 (Vector2.Distance of the scaled positions): its upper
     # limit is the free 48 x 48 m room's diagonal, which no robot-goal pair reaches.
-    sensor=_lidar(_released_beams(), values_per_beam=3, goal_angle_encoding="signed",
+    sensor=_lidar(_ROBOT, _released_beams(), values_per_beam=3, goal_angle_encoding="signed",
                   goal_distance_scale=25.0, goal_distance_max=FREE_DIAGONAL / 25.0),
     # The build teleports 0.4 m or 1.2 deg per 0.02 s step.
     actions=(
@@ -244,15 +267,18 @@ RELEASED = Preset(
     max_steps=1500,
     spheres_end_episode=False,
     hidden_layers=(64, 64),
+    robot=_ROBOT,
     notes="Authors' Unity build and training scripts (see shared/reference).",
 )
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, PAPER_NORMALISED, RELEASED)}
 
 
-def get_preset(name: str) -> Preset:
-    """The preset called `name`; a clear error names the known ones."""
+def get_preset(name: str, robot: str | Path | RobotSpec | None = None) -> Preset:
+    """The preset called `name`, on its own robot or on `robot` (a name or a robot folder); a clear error
+    names the known presets."""
     try:
-        return PRESETS[name]
+        preset = PRESETS[name]
     except KeyError:
         raise InputError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None
+    return preset if robot is None else preset.with_robot(robot)

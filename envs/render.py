@@ -11,14 +11,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
-from .room import RoomSpec, robot_footprint  # noqa: E402
+from .robots import RobotSpec, load_robot  # noqa: E402
+from .room import RoomSpec  # noqa: E402
 
 
 def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 480,
-              path: str | None = None, label: str | None = None, max_range: float | None = None) -> np.ndarray:
+              path: str | None = None, label: str | None = None, max_range: float | None = None,
+              robot: RobotSpec | None = None) -> np.ndarray:
     """Render `room` from above as an RGB uint8 array (size_px x size_px); save to `path` if given.
 
-    pose: robot (x, y, yaw); goal: tile centre (x, y); beams: (angles in rad, distances in m),
+    pose: robot (x, y, yaw), drawn with `robot`'s footprint (default: the shipped presets' robot);
+    goal: tile centre (x, y); beams: (angles in rad, distances in m),
     drawn from the robot, with a dot where a beam hits something (shorter than max_range, when
     given); label: text in the top-left corner (default: the room's name). A scale bar sits in
     the bottom-left corner.
@@ -47,7 +50,11 @@ def draw_room(room: RoomSpec, pose=None, goal=None, beams=None, size_px: int = 4
                 ax.plot([x, bx], [y, by], color="#d62728", lw=0.6, alpha=0.6)
             hit = dists < max_range if max_range is not None else np.ones(len(dists), bool)
             ax.scatter(ex[hit], ey[hit], s=4, color="#d62728", zorder=3)
-        ax.add_patch(MplPolygon(np.asarray(robot_footprint(x, y, yaw).exterior.coords), color="#1f1f7a"))
+        if robot is None:
+            from .preset import DEFAULT_ROBOT
+
+            robot = load_robot(DEFAULT_ROBOT)
+        ax.add_patch(MplPolygon(np.asarray(robot.footprint(x, y, yaw).exterior.coords), color="#1f1f7a"))
         ax.plot([x, x + 0.8 * math.cos(yaw)], [y, y + 0.8 * math.sin(yaw)], color="white", lw=1.5)
     _scale_bar(ax, room)
     ax.text(-room.interior[0] / 2 + 0.02 * ox, room.interior[1] / 2 - 0.02 * oy, label or room.name,

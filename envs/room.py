@@ -1,7 +1,9 @@
 """Rooms as data: `RoomSpec` is one room file (envs/rooms/*.toml, package data), validated on load.
 
 Every consumer of a room's geometry (the SAPIEN scene, the fast lidar, the spawn
-rule, the shortest-path grid, the difficulty statistics) reads it from here.
+rule, the shortest-path grid, the difficulty statistics) reads it from here. A room
+knows nothing of the robot: what depends on both (where a robot fits) is the spawn
+rule's (safenav.spawn), made for one room and one robot.
 Frame: right-handed, z up, metres; yaw in degrees, counter-clockwise from above.
 """
 
@@ -21,14 +23,9 @@ from shapely.geometry import Point, Polygon, box
 from shapely.ops import unary_union
 
 from .errors import InputError
-from .robots import RB_KAIROS
 
 ROOMS_DIR: Traversable = resources.files(__package__) / "rooms"
 """The shipped room files, as package data."""
-
-# The collider footprint the spawn rule, the goal test and the path grid use: width x length, metres.
-ROBOT_WIDTH = RB_KAIROS.width
-ROBOT_LENGTH = RB_KAIROS.length
 
 
 class RoomFileError(InputError):
@@ -169,29 +166,12 @@ class RoomSpec:
             "min_cluster_gap_m": self.min_cluster_gap(),
         }
 
-    # -- spawn rule -----------------------------------------------------------
-
-    def robot_fits(self, x: float, y: float, yaw: float) -> bool:
-        """True when the robot's real collider at (x, y, yaw) touches nothing."""
-        return not self._blocked_prepared.intersects(robot_footprint(x, y, yaw))
+    # -- spawn rule (the room's part: where the goal tile fits) ----------------
 
     def goal_fits(self, x: float, y: float) -> bool:
         """True when the goal tile at (x, y) touches no wall or obstacle."""
         gx, gy = self.goal_size
         return not self._blocked_prepared.intersects(box(x - gx / 2, y - gy / 2, x + gx / 2, y + gy / 2))
-
-    @cached_property
-    def candidate_cells(self) -> np.ndarray:
-        """Grid cells where the robot fits at some heading (tested exactly on draw)."""
-        lo, hi = self.spawn_grid
-        half_w = ROBOT_WIDTH / 2
-        cells = [
-            (x, y)
-            for x in range(lo, hi + 1)
-            for y in range(lo, hi + 1)
-            if not self._blocked_prepared.intersects(Point(x, y).buffer(half_w, quad_segs=16))
-        ]
-        return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
 
     @cached_property
     def goal_cells(self) -> np.ndarray:
@@ -200,10 +180,13 @@ class RoomSpec:
         cells = [(x, y) for x in range(lo, hi + 1) for y in range(lo, hi + 1) if self.goal_fits(x, y)]
         return np.asarray(cells, dtype=np.float64).reshape(-1, 2)
 
+    def disc_fits(self, x: float, y: float, radius: float) -> bool:
+        """True when a disc of `radius` at (x, y) touches nothing (a robot of that half-width could stand there)."""
+        return not self._blocked_prepared.intersects(Point(x, y).buffer(radius, quad_segs=16))
 
-def robot_footprint(x: float, y: float, yaw: float) -> Polygon:
-    """The robot collider's footprint; its length lies along the heading `yaw` (rad)."""
-    return _rect((x, y), (ROBOT_LENGTH, ROBOT_WIDTH), yaw)
+    def shape_fits(self, shape) -> bool:
+        """True when the shapely `shape` (a robot's footprint, say) touches no wall or obstacle."""
+        return not self._blocked_prepared.intersects(shape)
 
 
 def _rect(center, size, yaw: float) -> Polygon:
@@ -306,8 +289,8 @@ def parse_room(data: dict, path: Path | Traversable) -> RoomSpec:
         for i, item in enumerate(items):
             if not room_area.contains(item.footprint()):
                 raise RoomFileError(f"{path}: {kind}[{i}] ({item.name!r}) lies outside the room")
-    if len(room.candidate_cells) == 0 or len(room.goal_cells) == 0:
-        raise RoomFileError(f"{path}: field spawn.grid: no grid cell where the robot and the goal fit")
+    if len(room.goal_cells) == 0:
+        raise RoomFileError(f"{path}: field spawn.grid: no grid cell where the goal tile fits")
     return room
 
 

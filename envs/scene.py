@@ -1,4 +1,4 @@
-"""SAPIEN scene holding N room slots side by side, each with its own RB-Kairos.
+"""SAPIEN scene holding N room slots side by side, each with its own robot.
 
 One PhysX system steps all slots at once: a scene step costs about 50 us for 64
 slots, far less than 64 separate scenes. Slots are laid out on a square grid far
@@ -21,13 +21,12 @@ warnings.filterwarnings("ignore", module="sapien._vulkan_tricks")
 import sapien  # noqa: E402
 import sapien.physx as px  # noqa: E402
 
-from .robots import RB_KAIROS  # noqa: E402
+from .robots import RobotSpec  # noqa: E402
 from .room import RoomSpec  # noqa: E402
 
 # Smallest distance between slot origins, m. The shipped rooms (52 m outside, 15 m beams) need 67 m;
 # every world whose rooms fit keeps exactly this spacing, so their slots sit where they always did.
 SLOT_SPACING = 80.0
-LIDAR_HEIGHT = RB_KAIROS.lidar_height  # m above the floor
 
 
 @dataclass
@@ -41,10 +40,11 @@ class Slot:
 
 
 class RoomScene:
-    """A SAPIEN scene with one RB-Kairos in each of N rooms."""
+    """A SAPIEN scene with one `robot` in each of N rooms."""
 
-    def __init__(self, rooms: list[RoomSpec], timestep: float, beam_range: float):
+    def __init__(self, rooms: list[RoomSpec], timestep: float, beam_range: float, robot: RobotSpec):
         """`beam_range`: the longest lidar beam (m), which sets how far apart the slots must be."""
+        self.robot = robot
         self.spacing = slot_spacing(rooms, beam_range)
         self.system = px.PhysxCpuSystem()
         self.scene = sapien.Scene([self.system])
@@ -87,21 +87,22 @@ class RoomScene:
             self._sphere_components.add(ent.find_component_by_type(px.PhysxRigidStaticComponent))
 
     def _build_robot(self, k: int, origin: np.ndarray) -> px.PhysxArticulation:
+        spec = self.robot
         loader = self.scene.create_urdf_loader()
         loader.fix_root_link = True
-        loader.name = f"slot{k}/{RB_KAIROS.name}"
-        with resources.as_file(RB_KAIROS.urdf_file()) as urdf:
+        loader.name = f"slot{k}/{spec.name}"
+        with resources.as_file(spec.urdf_file()) as urdf:
             robot = loader.load(str(urdf))
         robot.set_root_pose(sapien.Pose(origin))
         for j in robot.get_active_joints():
-            j.set_drive_properties(stiffness=0.0, damping=RB_KAIROS.drive_damping,
-                                   force_limit=RB_KAIROS.drive_force_limit)
-            j.set_friction(RB_KAIROS.joint_friction)
+            j.set_drive_properties(stiffness=0.0, damping=spec.drive_damping, force_limit=spec.drive_force_limit)
+            j.set_friction(spec.joint_friction)
         return robot
 
     def slot_of_entity(self, entity) -> int | None:
+        """The slot of a room's static body (its walls, boxes or spheres); None for anything else."""
         name = entity.name
-        if not name.startswith("slot") or RB_KAIROS.name in name:
+        if not name.startswith("slot") or name.endswith(f"/{self.robot.name}") or f"/{self.robot.name}/" in name:
             return None
         return int(name[4:].split("/", 1)[0])
 

@@ -1,7 +1,8 @@
 """Obstacle-aware shortest path lengths, for the path-deviation metric.
 
 A visibility graph over the free space of a disc robot of radius equal to the
-robot's half-width (the narrowest it can pass, moving sideways or forwards):
+robot's clearance (its spec's; by default its half-width, the narrowest it can pass,
+moving sideways or forwards):
 obstacles and walls are grown by that radius with shapely, the corners of the
 free region are the graph's nodes, and two points are joined when the straight
 segment between them stays inside the free region. The shortest path between
@@ -19,13 +20,19 @@ import shapely
 from shapely.geometry import LineString, Point, box
 from shapely.ops import unary_union
 
-from .room import ROBOT_WIDTH, RoomSpec
+from .room import RoomSpec
 
 
 class ShortestPaths:
     """Shortest obstacle-aware path lengths between points of one room."""
 
-    def __init__(self, room: RoomSpec, clearance: float = ROBOT_WIDTH / 2):
+    def __init__(self, room: RoomSpec, clearance: float | None = None):
+        """`clearance`: the robot's (`RobotSpec.clearance`); None takes the shipped presets' robot's."""
+        if clearance is None:
+            from .preset import DEFAULT_ROBOT
+            from .robots import load_robot
+
+            clearance = load_robot(DEFAULT_ROBOT).clearance
         hx, hy = room.interior[0] / 2, room.interior[1] / 2
         # Spheres become 16-gons drawn around (not inside) the grown circle.
         ring = 1.0 / math.cos(math.pi / 16)

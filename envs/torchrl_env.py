@@ -4,7 +4,8 @@ batch_size = [N]; every slot may hold a different room. Keys: "observation"
 (N, 53) float32, "action" (N,) int64 (Categorical), "reward" (N, 1), "done",
 "terminated", "truncated", "success", "collision" (N, 1) bool, and
 "path_length", "shortest_path" (N, 1) float32. Slots whose episode ended are
-reset through the standard "_reset" mask (the collectors do this). An action is
+reset through the standard "_reset" mask (the collectors do this). `robot` (a shipped
+robot's name, a robot folder or a `RobotSpec`) replaces the preset's robot. An action is
 an integer index (a float tensor only when its values are whole numbers); `close()`
 releases the scene, after which a step or reset raises RuntimeError.
 """
@@ -12,6 +13,7 @@ releases the scene, after which a step or reset raises RuntimeError.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -21,6 +23,7 @@ from torchrl.envs import EnvBase
 
 from .gym_env import positive_int
 from .preset import Preset, get_preset
+from .robots import RobotSpec
 from .room import RoomSpec, get_room
 from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
 
@@ -30,7 +33,8 @@ class SafeNavBatchEnv(EnvBase):
 
     def __init__(self, rooms: str | RoomSpec | list, num_envs: int | None = None,
                  preset: str | Preset = "paper", seed: int = 0, lidar: str = "fast",
-                 shortest_paths: bool = True, max_steps: int | None = None):
+                 shortest_paths: bool = True, max_steps: int | None = None,
+                 robot: str | Path | RobotSpec | None = None):
         if num_envs is not None:
             num_envs = positive_int("num_envs", num_envs)
         if not isinstance(rooms, list):
@@ -41,6 +45,8 @@ class SafeNavBatchEnv(EnvBase):
             raise ValueError(f"num_envs={num_envs} but {len(rooms)} rooms were given")
         specs = [r if isinstance(r, RoomSpec) else get_room(r) for r in rooms]
         self.preset = preset if isinstance(preset, Preset) else get_preset(preset)
+        if robot is not None:  # the preset on that robot: its collider, lidar and drives
+            self.preset = self.preset.with_robot(robot)
         if max_steps is not None:
             self.preset = replace(self.preset, max_steps=positive_int("max_steps", max_steps))
         n = len(specs)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import operator
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numba
@@ -16,10 +17,11 @@ import numpy as np
 
 from .lidar import HIT_NONE, HIT_WALL, BeamDirections, LidarCaster, physx_scan
 from .preset import Preset
-from .room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec
-from .scene import LIDAR_HEIGHT, RoomScene
+from .robots import RobotSpec
+from .room import RoomSpec
+from .scene import RoomScene
 from .shortest_path import ShortestPaths
-from .spawn import Spawn, draw_spawn
+from .spawn import Spawn, spawn_rule
 
 OUTCOME_NONE, OUTCOME_SUCCESS, OUTCOME_COLLISION, OUTCOME_TIMEOUT = 0, 1, 2, 3
 STATE_ARRAYS = ("pose", "goal", "start", "steps", "path_length", "shortest_path", "goal_distance", "outcome",
@@ -38,32 +40,40 @@ class StepResult:
 
 
 class NavWorld:
-    """N room slots with a robot each; step them with one discrete action per slot."""
+    """N room slots with a robot each; step them with one discrete action per slot.
+
+    The robot is the preset's unless `robot` (a shipped robot's name, a robot folder or a `RobotSpec`)
+    names another; then `preset` is that preset on that robot (its beams reach the robot's range).
+    """
 
     def __init__(self, rooms: list[RoomSpec], preset: Preset, lidar: str = "fast",
-                 shortest_paths: bool = True):
+                 shortest_paths: bool = True, robot: str | Path | RobotSpec | None = None):
         if lidar not in ("fast", "physx"):
             raise ValueError(f"lidar must be 'fast' or 'physx', got {lidar!r}")
         self.rooms = list(rooms)
         self.n = len(self.rooms)
-        self.preset = preset
+        self.preset = preset if robot is None else preset.with_robot(robot)
+        preset = self.preset
+        self.robot: RobotSpec = preset.robot
         self.lidar = lidar
         self.scene = self._make_scene(self.rooms, preset.control_period / preset.physics_substeps,
                                       preset.sensor.max_range)
         sensor = preset.sensor
         self.beam_angles = np.radians(np.asarray(sensor.beam_angles_deg, np.float64))
         self.caster = LidarCaster.from_scene(
-            self.scene.scene, np.array([s.origin for s in self.scene.slots]), LIDAR_HEIGHT,
+            self.scene.scene, np.array([s.origin for s in self.scene.slots]), self.robot.lidar_height,
             sensor.max_range, self.scene.slot_of_entity,
         )
         self._beam_dirs = BeamDirections(self.n, len(self.beam_angles))
         # Body-frame velocity (forward, left, yaw rate) of each action.
         self._twist = np.array([[a.forward, a.left, a.turn] for a in preset.actions], np.float64)
         self._goal_half = np.array([r.goal_size for r in self.rooms]) / 2
-        self._half_length, self._half_width = ROBOT_LENGTH / 2, ROBOT_WIDTH / 2
+        self._half_length, self._half_width = self.robot.half_length, self.robot.half_width
+        # Where this robot may start in each slot's room (made once per room and robot).
+        self._spawn_rules = [spawn_rule(r, self.robot) for r in self.rooms]
         # One path graph per distinct room, not per slot.
-        self._paths = {r.name: ShortestPaths(r) for r in {r.name: r for r in self.rooms}.values()} \
-            if shortest_paths else None
+        self._paths = {r.name: ShortestPaths(r, clearance=self.robot.clearance)
+                       for r in {r.name: r for r in self.rooms}.values()} if shortest_paths else None
 
         n = self.n
         self.pose = np.zeros((n, 3))  # x, y, yaw in the slot frame
@@ -95,7 +105,7 @@ class NavWorld:
 
     def _make_scene(self, rooms: list[RoomSpec], timestep: float, beam_range: float) -> RoomScene:
         """The SAPIEN scene of the world's slots (a study of other physics builds its own here)."""
-        return RoomScene(rooms, timestep, beam_range=beam_range)
+        return RoomScene(rooms, timestep, beam_range=beam_range, robot=self.robot)
 
     # -- episodes -------------------------------------------------------------
 
@@ -103,7 +113,7 @@ class NavWorld:
                     spawns: list[Spawn] | None = None) -> None:
         """Start a new episode in each of `slots`, from `spawns` or drawn with `rngs`."""
         for i, k in enumerate(np.asarray(slots, np.int64)):
-            spawn = spawns[i] if spawns is not None else draw_spawn(self.rooms[k], rngs[i])
+            spawn = spawns[i] if spawns is not None else self._spawn_rules[k].draw(rngs[i])
             x, y, yaw = spawn.robot
             slot = self.scene.slots[k]
             slot.robot.set_qpos(np.array([x, y, yaw], np.float32))
@@ -250,7 +260,7 @@ class NavWorld:
         kind = np.empty((len(slots), sensor.n_beams), np.int8)
         for row, k in enumerate(slots):
             slot = self.scene.slots[k]
-            origin = slot.origin + np.array([self.pose[k, 0], self.pose[k, 1], LIDAR_HEIGHT])
+            origin = slot.origin + np.array([self.pose[k, 0], self.pose[k, 1], self.robot.lidar_height])
             dist[row], kind[row] = physx_scan(self.scene.system, origin, self.pose[k, 2], self.beam_angles,
                                               sensor.max_range, self.scene.is_sphere)
         return dist, kind

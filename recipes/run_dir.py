@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 N_BEST = 5
 """Best checkpoints kept of the last stage."""
 
-HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage"}
+HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage", "robot": None}
 """Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
 
 _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")

@@ -76,6 +76,10 @@ class TrainConfig:
     """Steps between last.pt checkpoints (a multiple of frames_per_batch); stage ends always checkpoint."""
     threads: int = 1
     """torch threads; bit-identical results need the same count (one is also fastest for a 64-wide MLP)."""
+    # Optional, not `str | None`, for tyro (see TrainArgs.curriculum); not a command-line flag.
+    robot: Annotated[Optional[str], tyro.conf.Suppress] = None  # noqa: UP045
+    """The robot: a shipped robot's name or a robot folder (safenav.robots); None = the preset's robot.
+    Left out of the hash when None, so the runs made before the field keep their hashes."""
     out: Annotated[str, tyro.conf.Suppress] = "runs/train"
     """Output directory (not part of the hash); on the command line the required --out of TrainArgs."""
 
@@ -122,9 +126,9 @@ class TrainConfig:
         from safenav.preset import get_preset
 
         try:
-            get_preset(self.preset)
+            get_preset(self.preset, robot=self.robot)
         except ValueError as e:
-            raise ConfigError(str(e)) from None
+            raise ConfigError(f"robot: {e}" if self.robot is not None else str(e)) from None
         if self.method not in METHODS and not self.method.endswith(".toml"):
             raise ConfigError(f"unknown method {self.method!r}; known methods: {list(METHODS)} "
                              "(or a curriculum .toml file)")

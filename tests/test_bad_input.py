@@ -248,7 +248,7 @@ BAD_VALUES = {
     "value_coef": [-1.0, math.inf], "max_grad_norm": [-1.0, math.nan], "reward_scale": [0.0, math.inf],
     "checkpoint_every": [0, 1000], "threads": [0], "freeze_critic": [1, "yes"], "method": ["", "e3e"],
     "profile": ["huge"], "preset": ["mine"], "out": [""], "learner": ["mine"], "returns": ["td"],
-    "optimizer_scope": ["epoch"],
+    "optimizer_scope": ["epoch"], "robot": ["r2d2", "", 3, "/nonexistent/robot"],
 }
 
 

@@ -90,7 +90,16 @@ def test_train_help_lists_every_config_flag_with_its_docstring():
     proc, _ = _run(["train", "--help"])
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = " ".join(re.sub(r"[│╭╮╰╯─]", " ", proc.stdout).split())  # the box and the wrapping undone
+    import typing
+
+    import tyro
+
+    hints = typing.get_type_hints(TrainConfig, include_extras=True)
     for f in fields(TrainConfig):
+        # A field marked Suppress is no flag of its own (`out` is TrainArgs's --out; `robot` comes from profiles).
+        if tyro.conf.Suppress in getattr(hints[f.name], "__metadata__", ()) and f.name != "out":
+            assert f"--{f.name.replace('_', '-')} " not in text, f.name
+            continue
         assert f"--{f.name.replace('_', '-')} " in text, f.name
     for flag in ("--out", "--curriculum", "--resume", "--quiet", "--json"):
         assert f"{flag} " in text, flag

@@ -17,10 +17,11 @@ import torch
 from torchrl.collectors import Collector
 
 from safenav.gym_env import SafeNavEnv
-from safenav.preset import PAPER, PRESETS, RELEASED
-from safenav.room import ROBOT_LENGTH, RoomFileError, get_room, load_room, room_names
+from safenav.preset import DEFAULT_ROBOT, PAPER, PRESETS, RELEASED
+from safenav.robots import load_robot
+from safenav.room import RoomFileError, get_room, load_room, room_names
 from safenav.scene import SLOT_SPACING, slot_spacing
-from safenav.spawn import Spawn, draw_spawn
+from safenav.spawn import Spawn, draw_spawn, spawn_rule
 from safenav.torchrl_env import SafeNavBatchEnv
 from safenav.world import OUTCOME_COLLISION, NavWorld
 
@@ -89,7 +90,7 @@ def test_a_big_user_room_does_not_touch_its_neighbours(tmp_path, heading):
     assert one.outcome[0] == OUTCOME_COLLISION
     # The robot crossed its own room and stopped at its own far wall, 75 m out.
     reach = one_poses[-1, 0, 0] if heading == 0.0 else one_poses[-1, 0, 1]
-    assert reach + ROBOT_LENGTH / 2 == pytest.approx(75.0, abs=0.02)
+    assert reach + one.robot.length / 2 == pytest.approx(75.0, abs=0.02)
     assert len(many_poses) == len(one_poses), "some slot's episode ended at another step"
     assert (many.outcome == OUTCOME_COLLISION).all()
     # Slot 0 shares the single slot's origin: the same bits. The others sit 169 m or more out, where
@@ -123,7 +124,7 @@ def test_a_spawn_grid_up_to_the_walls_keeps_every_episode_inside(tmp_path):
     for _ in range(200):
         s = draw_spawn(room, rng)
         assert max(abs(v) for v in (*s.robot[:2], *s.goal)) < 24.0
-        assert room.robot_fits(*s.robot) and room.goal_fits(*s.goal)
+        assert spawn_rule(room, load_robot(DEFAULT_ROBOT)).robot_fits(*s.robot) and room.goal_fits(*s.goal)
 
 
 def test_both_spawn_loops_raise_when_nothing_fits(tmp_path):

@@ -16,7 +16,7 @@ from torchrl.envs.utils import check_env_specs
 import safenav
 from safenav.gym_env import SafeNavEnv
 from safenav.preset import PAPER, RELEASED
-from safenav.room import ROBOT_LENGTH, get_room, room_names
+from safenav.room import get_room, room_names
 from safenav.spawn import Spawn
 from safenav.torchrl_env import SafeNavBatchEnv
 from safenav.world import NavWorld
@@ -62,7 +62,7 @@ def test_driving_into_a_wall_is_a_collision_at_the_face():
     assert terminated and not truncated
     assert info["collision"] and not info["success"]
     assert reward == PAPER.reward.crash
-    front = env.world.pose[0, 0] + ROBOT_LENGTH / 2
+    front = env.world.pose[0, 0] + env.world.robot.length / 2
     assert front == pytest.approx(24.0, abs=0.02), "robot stopped away from the wall face"
 
 
@@ -73,7 +73,7 @@ def test_driving_onto_the_goal_is_a_success():
     assert terminated and info["success"] and not info["collision"]
     assert reward == PAPER.reward.reach
     # Success when the collider touches the 1 x 1 m tile: the centre is ~0.96 m short.
-    assert env.world.pose[0, 1] == pytest.approx(8.0 - 0.5 - ROBOT_LENGTH / 2, abs=0.25)
+    assert env.world.pose[0, 1] == pytest.approx(8.0 - 0.5 - env.world.robot.length / 2, abs=0.25)
     assert info["path_length"] == pytest.approx(env.world.pose[0, 1], abs=1e-3)
     assert info["shortest_path"] == pytest.approx(8.0, abs=1e-6)
 

@@ -19,6 +19,7 @@ from safenav.errors import InputError
 # Errors that mean "the input is wrong": each must derive from InputError.
 INPUT_ERRORS = {
     "safenav.room.RoomFileError",
+    "safenav.robots.RobotFileError",
     "safenav_recipes.checkpoint.CheckpointError",
     "safenav_recipes.authors.AuthorsNetError",
     "safenav_recipes.curriculum.CurriculumError",

@@ -12,8 +12,9 @@ from torch import nn
 
 import safenav_recipes.verification as V
 from safenav.preset import PAPER
-from safenav.room import get_room, robot_footprint
-from safenav.spawn import Spawn
+from safenav.robots import load_robot
+from safenav.room import get_room
+from safenav.spawn import Spawn, spawn_rule
 from safenav.world import NavWorld
 from safenav_recipes.verification import certify as C
 from safenav_recipes.verification import realizable as R
@@ -64,21 +65,22 @@ def test_states_are_free_and_meet_their_precondition(state_set, sampler):
         assert (ps.states.obs[:, list(ps.pre.near_idx)] < 0.25).all()
         for room_k, pose, goal in zip(ps.states.room[:150], ps.states.pose[:150], ps.states.goal[:150], strict=True):
             room = sampler.rooms[room_k]
-            assert room.robot_fits(*pose)  # the real collider touches no wall or obstacle
+            assert spawn_rule(room, sampler.robot).robot_fits(*pose)  # the real collider touches nothing
             gx, gy = room.goal_size[0] / 2, room.goal_size[1] / 2
             from shapely.geometry import box
-            assert not robot_footprint(*pose).intersects(box(goal[0] - gx, goal[1] - gy, goal[0] + gx, goal[1] + gy))
+            assert not sampler.robot.footprint(*pose).intersects(box(goal[0] - gx, goal[1] - gy, goal[0] + gx, goal[1] + gy))
             assert any((goal == c).all() for c in room.goal_cells)
         assert ps.candidates == ps.candidates_by_room.sum() >= len(ps.states.room)
 
 
-def test_vectorised_footprint_is_the_rooms():
+@pytest.mark.parametrize("robot", ["rb_kairos", "compact_base"])
+def test_vectorised_footprint_is_the_spawn_rules(robot):
     rng = np.random.default_rng(0)
     pose = np.column_stack([rng.uniform(-24, 24, 500), rng.uniform(-24, 24, 500), rng.uniform(-np.pi, np.pi, 500)])
-    room = get_room("envTest2")
+    room, spec = get_room("envTest2"), load_robot(robot)
     import shapely
-    ours = ~shapely.intersects(room.blocked, R.footprints(pose))
-    assert ours.tolist() == [room.robot_fits(*p) for p in pose]
+    ours = ~shapely.intersects(room.blocked, spec.footprints(pose))
+    assert ours.tolist() == [spawn_rule(room, spec).robot_fits(*p) for p in pose]
     assert 0 < ours.mean() < 1
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
-from safenav.room import RoomFileError, get_room, load_room, robot_footprint, room_names
+from safenav.robots import load_robot
+from safenav.room import RoomFileError, get_room, load_room, room_names
 from safenav.spawn import draw_spawn
 
 # From shared/reference/README.md (read out of the released Unity builds):
@@ -109,7 +110,7 @@ def test_ten_thousand_spawns_never_touch_an_obstacle(name):
     blocked = room.blocked
     for _ in range(10_000):
         s = draw_spawn(room, rng)
-        foot = robot_footprint(*s.robot)
+        foot = load_robot("rb_kairos").footprint(*s.robot)
         assert not foot.intersects(blocked)
         lo, hi = room.spawn_grid
         assert lo <= s.robot[0] <= hi and lo <= s.robot[1] <= hi

@@ -77,7 +77,8 @@ def installed(tmp_path_factory) -> tuple[Path, Path]:
 def test_the_wheel_holds_every_data_file(installed):
     venv, _ = installed
     site = Path(sysconfig.get_path("purelib", vars={"base": str(venv), "platbase": str(venv)}))
-    for rel in ["safenav/robots/rb_kairos/rb_kairos.urdf", "safenav_recipes/verification/properties/theta.toml",
+    for rel in ["safenav/robots/rb_kairos/rb_kairos.urdf", "safenav/robots/rb_kairos/robot.toml",
+                "safenav/robots/compact_base/robot.toml", "safenav_recipes/verification/properties/theta.toml",
                 "safenav_recipes/authors_nets/LICENSE", "safenav_recipes/authors_nets/README.md"]:
         assert (site / rel).is_file(), rel
     for folder, pattern in [("safenav/rooms", "*.toml"), ("safenav_recipes/curricula", "*.toml"),
@@ -92,7 +93,7 @@ def test_installed_code_reads_its_package_data(installed):
     venv, cwd = installed
     probe = """
 import json, gymnasium as gym, safenav, safenav_recipes, safenav_artifact
-from safenav.robots import RB_KAIROS
+from safenav.robots import load_robot
 from safenav_recipes.authors import load_authors_actor
 from safenav_recipes.curriculum import load_curriculum
 from safenav_recipes.verification import load_properties
@@ -102,7 +103,7 @@ obs, *_ = env.step(0)
 actor, meta = load_authors_actor("authors:tol")
 print(json.dumps({
     "modules": [m.__file__ for m in (safenav, safenav_recipes, safenav_artifact)],
-    "urdf": str(RB_KAIROS.urdf_file()), "room": env.unwrapped.room.source, "obs": len(obs),
+    "urdf": str(load_robot("compact_base").urdf_file()), "room": env.unwrapped.room.source, "obs": len(obs),
     "stages": len(load_curriculum("tol", profile="quick", frames_per_batch=100, n_hidden=3).stages),
     "properties": len(load_properties()), "actor_out": actor[-1].out_features}))
 """

@@ -123,14 +123,14 @@ def _rigid_world(rooms, preset):
     import sapien
     import sapien.physx as px
 
-    from safenav.robots import RB_KAIROS as robot
     from safenav.scene import RoomScene
     from safenav.world import NavWorld
 
     class RigidScene(RoomScene):
         def _build_robot(self, k: int, origin: np.ndarray):
+            robot = self.robot
             b = self.scene.create_actor_builder()
-            b.add_box_collision(sapien.Pose([0, 0, 0.2542]),  # the URDF chassis's collider
+            b.add_box_collision(sapien.Pose([0, 0, robot.collider_z]),  # the URDF chassis's collider
                                 half_size=[robot.length / 2, robot.width / 2, robot.height / 2])
             b.set_mass_and_inertia(12.0, sapien.Pose([0, 0, 0.254]), [0.5, 0.5, 0.8])
             b.set_initial_pose(sapien.Pose(origin))
@@ -142,7 +142,7 @@ def _rigid_world(rooms, preset):
 
     class RigidWorld(NavWorld):
         def _make_scene(self, rooms, timestep, beam_range):
-            scene = RigidScene(rooms, timestep, beam_range)
+            scene = RigidScene(rooms, timestep, beam_range, robot=self.robot)
             scene.scene = _RigidStepper(scene.scene, [s.robot for s in scene.slots])
             return scene
 

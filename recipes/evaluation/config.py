@@ -34,6 +34,9 @@ class EvalConfig:
     """Worker processes; 0 = automatic (2 cores when there is enough work, else in-process)."""
     onnx_preset: str = "paper"
     """Preset for ONNX actors, which carry no meta of their own."""
+    robot: str | None = None
+    """The robot: a shipped robot's name or a robot folder (safenav.robots); None = the preset's robot.
+    Left out of what the evaluation records when None, so earlier results keep their records."""
 
     @property
     def action_selection(self) -> str:

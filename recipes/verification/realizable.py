@@ -40,7 +40,8 @@ import shapely
 import torch
 
 from safenav.preset import Preset
-from safenav.room import ROBOT_LENGTH, ROBOT_WIDTH, RoomSpec, get_room
+from safenav.robots import RobotSpec
+from safenav.room import RoomSpec, get_room
 from safenav.world import NavWorld
 
 from .errors import VerificationInputError
@@ -98,17 +99,6 @@ class Precondition:
 # -- drawing states -----------------------------------------------------------------
 
 
-def footprints(pose: np.ndarray) -> np.ndarray:
-    """Shapely polygons of the robot collider at poses (n, 3), vertex for vertex `room.robot_footprint`."""
-    c, s = np.cos(pose[:, 2])[:, None], np.sin(pose[:, 2])[:, None]
-    hx, hy = ROBOT_LENGTH / 2, ROBOT_WIDTH / 2
-    px = np.array([hx, -hx, -hx, hx])
-    py = np.array([hy, hy, -hy, -hy])
-    x = pose[:, :1] + c * px - s * py
-    y = pose[:, 1:2] + s * px + c * py
-    return shapely.polygons(np.stack([x, y], -1))
-
-
 class _PoseBatch(NavWorld):
     """NavWorld's observation at arbitrary poses of its rooms, without moving any robot.
 
@@ -156,9 +146,11 @@ class States:
 
 
 class StateSampler:
-    """Draws realizable states in a fixed set of rooms for one preset."""
+    """Draws realizable states in a fixed set of rooms for one preset, on its robot or on `robot`."""
 
-    def __init__(self, rooms: Sequence[RoomSpec | str], preset: Preset):
+    def __init__(self, rooms: Sequence[RoomSpec | str], preset: Preset, robot: str | RobotSpec | None = None):
+        preset = preset if robot is None else preset.with_robot(robot)
+        self.robot: RobotSpec = preset.robot
         self.rooms = [r if isinstance(r, RoomSpec) else get_room(r) for r in rooms]
         if not self.rooms:
             raise VerificationInputError("no room to draw states in")
@@ -197,7 +189,7 @@ class StateSampler:
         if wanted:
             for stage in ("probe_beams", "all_beams"):
                 keep = keep[self._may_hold(pose[keep], room[keep], wanted, stage)]
-        prints = footprints(pose[keep])
+        prints = self.robot.footprints(pose[keep])
         free = np.zeros(len(keep), bool)
         for k, r in enumerate(self.rooms):
             sel = np.flatnonzero(room[keep] == k)
@@ -222,9 +214,10 @@ class StateSampler:
             if len(sel):
                 dist[sel] = caster.cast(pose[sel], angles, np.zeros(len(sel), np.int64))[0]
         # A hair above the threshold: the float32 observation decides at the boundary, later. A hit
-        # closer than half the robot's width lies inside its collider (the lidar sits at its centre),
-        # so such a candidate is not free: this drops the poses inside obstacles before shapely sees them.
-        near = (dist < reach * (1 + 1e-6)) & (dist >= 0.5 * ROBOT_WIDTH * (1 - 1e-6))
+        # closer than half the footprint's smaller side lies inside the collider (the lidar sits at its
+        # centre), so such a candidate is not free: this drops the poses inside obstacles before shapely
+        # sees them.
+        near = (dist < reach * (1 + 1e-6)) & (dist >= self.robot.inradius * (1 - 1e-6))
         col = {b: j for j, b in enumerate(beams)}
         ok = np.zeros(len(pose), bool)
         for pre in wanted:
@@ -401,7 +394,7 @@ def realizable_rates(net: Network, state_set: StateSet, confidence: float = 0.99
 
 
 def episode_states(model: str, episodes_file: str, preset_name: str | None = None,
-                   progress: Progress | None = None) -> dict:
+                   progress: Progress | None = None, robot: str | RobotSpec | None = None) -> dict:
     """Re-simulate the evaluation episodes of `model` listed in an episodes file and collect the visited states.
 
     The episode files hold one row per episode (start, goal, outcome, length), not the states,
@@ -412,6 +405,8 @@ def episode_states(model: str, episodes_file: str, preset_name: str | None = Non
     (outcome, steps, path length): a robot grazing an obstacle can move ~1e-4 m differently
     in another batch (docs/evaluation.md), so the match count is reported.
 
+    `robot` names the robot the evaluation ran (default: the preset's).
+
     Returns {"rooms": {room: obs (n, obs_size) float32 and episode ids}, "episodes", "matched", ...}.
     """
     import json
@@ -420,6 +415,7 @@ def episode_states(model: str, episodes_file: str, preset_name: str | None = Non
     import pyarrow.parquet as pq
 
     from safenav.preset import get_preset
+    from safenav.spawn import draw_spawn
     from safenav_recipes.evaluation import OUTCOMES, check_policy, load_policy, rollout
 
     path = Path(episodes_file)
@@ -444,7 +440,7 @@ def episode_states(model: str, episodes_file: str, preset_name: str | None = Non
     greedy = summary.get("action_selection") == "greedy"
     num_envs = int(summary.get("run", {}).get("num_envs", 64))
     rows = table.to_pydict()
-    preset = get_preset(source.preset)
+    preset = get_preset(source.preset, robot=robot)
     policy = load_policy(source)
     names = {v: k for k, v in OUTCOMES.items()}
     result: dict = {"rooms": {}, "episodes": 0, "matched": 0, "steps": 0, "action_selection": summary.get(
@@ -466,8 +462,12 @@ def episode_states(model: str, episodes_file: str, preset_name: str | None = Non
             if progress is not None:
                 progress(_done[0], total)
 
-        cols = rollout(get_room(room_name), preset, {0: recording}, jobs, num_envs=num_envs, greedy=greedy,
-                       progress=finished)
+        room = get_room(room_name)
+        # The evaluation's spawn rule for this robot (rollout's own default draws for the presets' robot).
+        spawn_fn = None if robot is None else \
+            (lambda seed, e, _room=room: draw_spawn(_room, np.random.default_rng([seed, e]), preset.robot))
+        cols = rollout(room, preset, {0: recording}, jobs, num_envs=num_envs, greedy=greedy,
+                       progress=finished, spawn_fn=spawn_fn)
         want = {(int(rows["seed"][i]), int(rows["episode"][i])): i for i in sel}
         for s, e, o, st, pl in zip(cols["seed"], cols["episode"], cols["outcome"], cols["steps"],
                                    cols["path_length"], strict=True):
