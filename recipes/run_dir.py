@@ -6,6 +6,7 @@
     <run>/checkpoints/stage-<i>-<room>.pt   the networks at the end of stage i
     <run>/checkpoints/best-<k>.pt       the N_BEST checkpoints of the last stage by rolling success ...
     <run>/checkpoints/best.json         ... listed best first (file, step, rolling_success)
+    <run>/checkpoints/authors-rule.pt   the last network the authors' checkpoint rule saved (learners with the rule)
     <run>/done.json                     the run's summary, written last: the run is finished
     <run>/.lock                         held while a process writes the folder (run_lock)
 
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .atomic import write_json
+from .records import without_defaults
 from .run_lock import hold_folder
 
 if TYPE_CHECKING:
@@ -36,15 +38,18 @@ if TYPE_CHECKING:
 N_BEST = 5
 """Best checkpoints kept of the last stage."""
 
-HASH_NEUTRAL = {"learner": "artifact", "returns": "gae", "optimizer_scope": "stage", "robot": None}
-"""Fields added after results were committed: left out of the hash at these values, so old runs keep theirs."""
+RULE_CHECKPOINT = "authors-rule"
+"""The stem of the authors' checkpoint rule's file (an evaluation picks it by this name)."""
 
 _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
 
 
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
-    """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum."""
-    d = {k: v for k, v in asdict(cfg).items() if k != "out" and not (k in HASH_NEUTRAL and HASH_NEUTRAL[k] == v)}
+    """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum.
+
+    Fields added after runs were committed stay out at their defaults (safenav_recipes.records), so old
+    runs keep their hashes."""
+    d = without_defaults({k: v for k, v in asdict(cfg).items() if k != "out"}, "run")
     d["curriculum"] = curriculum.as_dict()
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
@@ -60,6 +65,7 @@ class RunDir:
         self.done = self.path / "done.json"
         self.last = self.checkpoints / "last.pt"
         self.best_index = self.checkpoints / "best.json"
+        self.rule = self.checkpoints / f"{RULE_CHECKPOINT}.pt"
 
     def __repr__(self) -> str:
         return f"RunDir({str(self.path)!r})"

@@ -31,6 +31,7 @@ VERIFY = ["verify", "--model", "{d}/actor.pt", "--theta", "0", "--mode", "estima
 
 # (id, arguments, exit code, fragment of the one error line, paths that must not exist afterwards)
 BAD_INPUT = [
+    ("numerics-compare-missing-file", ["numerics", "--compare", "{d}/there.json"], 2, "there.json: no such file", []),
     # train: every refused value leaves no folder (so no config.json, no header-only metrics.csv)
     ("train-frames-per-batch-0", [*TRAIN, "--frames-per-batch", "0", "--out", "{d}/t1"], 2,
      "frames_per_batch must be an integer > 0, got 0", ["t1"]),
@@ -104,6 +105,14 @@ BAD_INPUT = [
     ("compare-missing-reference", ["compare", "{d}/nowhere", "{d}/nowhere2"], 2, "no such folder", []),
     ("compare-not-a-results-folder", ["compare", "{d}/a-folder.png", "{d}/a-folder.png"], 2,
      "not a results folder", []),
+    # show-episode: refused before any episode is replayed or a file written
+    ("show-episode-not-a-video", ["show-episode", "{d}/actor.pt", "--room", "baseEnv", "--seed", "0", "--episode", "0",
+                                  "--out", "{d}/v.avi"], 2, "must name a .gif or .mp4 file", ["v.avi"]),
+    ("show-episode-no-such-episode", ["show-episode", "{d}/actor.pt", "--room", "baseEnv", "--seeds", "0",
+                                      "--episodes", "2", "--seed", "0", "--episode", "5", "--out", "{d}/v.gif"], 2,
+     "is not an episode of the evaluation", ["v.gif"]),
+    ("evaluate-final-poses-of-nothing", ["evaluate", "--final-poses-for", "{d}/a-folder"], 2, "no episodes.parquet",
+     []),
     # summarize
     ("summarize-missing-folder", ["summarize", "--results", "{d}/nowhere"], 2, "no such folder", ["nowhere"]),
 ]
@@ -248,7 +257,8 @@ BAD_VALUES = {
     "value_coef": [-1.0, math.inf], "max_grad_norm": [-1.0, math.nan], "reward_scale": [0.0, math.inf],
     "checkpoint_every": [0, 1000], "threads": [0], "freeze_critic": [1, "yes"], "method": ["", "e3e"],
     "profile": ["huge"], "preset": ["mine"], "out": [""], "learner": ["mine"], "returns": ["td"],
-    "optimizer_scope": ["epoch"], "robot": ["r2d2", "", 3, "/nonexistent/robot"],
+    "optimizer_scope": ["epoch"], "robot": ["r2d2", "", 3, "/nonexistent/robot"], "engine": ["fast"], "rule_success_e2e": [1.5, -0.1, math.nan, True, "high"],
+    "rule_success_curriculum": [2.0, math.inf],
 }
 
 

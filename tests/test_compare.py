@@ -14,6 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -118,6 +119,14 @@ def _set_cpu(folder: Path, cpu: dict | None) -> None:
     manifest.write_text(json.dumps(doc))
 
 
+def _set_numerics(folder: Path, numerics: dict | None) -> None:
+    manifest = folder / "manifest.json"
+    doc = json.loads(manifest.read_text())
+    doc["machine"] = {k: v for k, v in doc["machine"].items() if k != "numerics"} | (
+        {"numerics": numerics} if numerics else {})
+    manifest.write_text(json.dumps(doc))
+
+
 def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_not(quick_copy, tmp_path):
     # The episode rows differ as floats do between CPU types; the tables are the reference's.
     cand = _copy(quick_copy, tmp_path / "cand")
@@ -131,20 +140,30 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     ref = _copy(quick_copy, tmp_path / "ref")
     _set_cpu(ref, there)
     _set_cpu(cand, here)
+    _set_numerics(ref, None)  # two folders made without the numerics pin
+    _set_numerics(cand, None)
     r = _artifact("compare", ref, cand)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()
-    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 6 table files match the reference")
+    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 9 table files match the reference")
     assert "claims: 6 of 6 verdicts as in the reference" in lines[-1] and "eval/e2e-s0/episodes.parquet" in lines[-1]
-    assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), the candidate on CPU A "
-                         "(avx2 fma); torch and PhysX choose their float kernels by CPU, so weights and episodes are "
-                         "bit-identical only on the reference's CPU type")
+    assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), no numerics pin, the "
+                         "candidate on CPU A (avx2 fma), no numerics pin; weights and episodes are bit-identical only "
+                         "on one CPU type under one numerics pin (PhysX's contacts round by CPU design)")
     assert _artifact("compare", ref, cand, "--exact").returncode == 1
     # The same difference on one CPU type is a real one.
     _set_cpu(ref, here)
     same = _artifact("compare", ref, cand)
     assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
-    assert "machines: both made on CPU A (avx2 fma)" in same.stdout
+    assert "machines: both made on CPU A (avx2 fma), no numerics pin" in same.stdout
+    # On one CPU type, a folder made under the numerics pin and one made before it differ by the pin's rounding.
+    _set_numerics(cand, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
+    pinned = _artifact("compare", ref, cand)
+    assert pinned.returncode == 0 and "REPRODUCED IN ITS TABLES" in pinned.stdout.strip().splitlines()[-1]
+    assert "candidate on CPU A (avx2 fma), numerics pin x86-64-avx2-compatible-1" in pinned.stdout
+    _set_numerics(ref, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
+    assert _artifact("compare", ref, cand).returncode == 1  # both pinned on one CPU type: bits must agree
+    _set_numerics(cand, None)
     # A reference that records no CPU counts as another CPU type; a changed table fails on any CPU.
     _set_cpu(ref, None)
     assert _artifact("compare", ref, cand).returncode == 0
@@ -177,7 +196,8 @@ def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_
     assert items["figures/training.png"]["status"] == "different"
     assert not items["figures/training.png"]["fatal"]
     assert doc["reproduced"] is True and doc["verdict"].startswith("verdict: REPRODUCED")
-    assert "figures and report: 1 of 5 differ" in doc["verdict"]
+    shown = len(list((quick_copy / "figures").iterdir())) + 1  # the figures and REPORT.md
+    assert f"figures and report: 1 of {shown} differ" in doc["verdict"]
     assert {i["status"] for f, i in items.items()
             if f not in ("runs/tol-s2/checkpoints/last.pt", "figures/training.png")} == {"byte-identical"}
 
@@ -417,3 +437,113 @@ def test_reproduce_all_fails_when_the_outputs_differ_from_the_reference(tiny, tm
                           str(tmp_path / "none")], cwd=home, env=ENV, capture_output=True, text=True, timeout=600)
     assert bad.returncode == 2 and bad.stderr.strip().splitlines() == [
         f"error: reference {tmp_path / 'none'}: no such folder"]
+
+
+# -- the statistical verdict ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def normalised(tmp_path_factory):
+    """results/paper-normalised without its weights and figure images (the statistical verdict reads neither; the
+    report reads the path figures' traced episodes, figures/paths.json)."""
+    out = tmp_path_factory.mktemp("stat") / "reference"
+    shutil.copytree(ROOT / "results" / "paper-normalised", out, ignore=shutil.ignore_patterns("*.pt", "*.png", "*.pdf"))
+    return out
+
+
+def _shift_collisions(folder: Path, method: str, by: float) -> None:
+    """Add `by` to the method's collision rate in every unseen room of every seed's evaluation, and
+    rewrite the folder's report, as a rerun whose trainings went elsewhere would have it."""
+    from safenav_artifact.report import write_report
+
+    profile = json.loads((folder / "manifest.json").read_text())["profile"]
+    for s in profile["train_seeds"]:
+        path = folder / "eval" / f"{method}-s{s}" / "summary.json"
+        doc = json.loads(path.read_text())
+        for row in doc["summary"]:
+            if row["room"] != "finalEnv":
+                row["collision_rate"] += by
+        path.write_text(json.dumps(doc))
+    write_report(folder, profile)
+
+
+def _tol_seed_spread(folder: Path) -> float:
+    """ToL's standard deviation over training seeds of its unseen-room collision rate (pp)."""
+    from safenav_artifact.report.data import load_folder
+
+    res = load_folder(folder, json.loads((folder / "manifest.json").read_text())["profile"])
+    return float(np.std(100 * res.unseen_mean("collision_rate", "tol"), ddof=1))
+
+
+def test_a_candidate_whose_tol_effect_moved_beyond_the_seed_spread_is_not_reproduced(normalised, tmp_path):
+    spread = _tol_seed_spread(normalised)
+    cand = _copy(normalised, tmp_path / "cand")
+    _shift_collisions(cand, "tol", 6 * spread / 100)  # ToL collides 6 seed standard deviations more
+    r = _artifact("compare", normalised, cand)
+    assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-2000:]
+    verdict = r.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("verdict: NOT REPRODUCED: ") and "claims beyond the spread over training seeds" in verdict
+    c2 = re.search(r"C2 \(E2E - ToL \(pp\): (-?\d+\.\d+) \(reference\) vs (-?\d+\.\d+) \(candidate\)", verdict)
+    assert c2, verdict
+    assert float(c2.group(2)) == pytest.approx(float(c2.group(1)) - 6 * spread, abs=0.02)
+    assert "C0 (" not in verdict and "C3 (" not in verdict  # E2E and FT did not move
+    assert "FAIL  C2:" in r.stdout and "pass  C3:" in r.stdout
+    # The cells are tested the same way; the worst is named with both values.
+    assert re.search(r"largest \|t\|: Table 1, ToL, envTest\d", r.stdout)
+    doc = json.loads(_artifact("compare", normalised, cand, "--json").stdout)
+    assert doc["reproduced"] is False and doc["statistical"]["failing"] == ["C2"]
+    assert doc["statistical"]["level"] == 0.05
+
+
+def test_a_candidate_within_the_seed_spread_is_reproduced_statistically(normalised, tmp_path):
+    spread = _tol_seed_spread(normalised)
+    cand = _copy(normalised, tmp_path / "cand")
+    # Small enough to keep C2's verdict: its interval's upper end lies 3.7 pp above the paper's 10.8.
+    _shift_collisions(cand, "tol", 0.1 * spread / 100)
+    _shift_collisions(cand, "e2e", -0.1 * spread / 100)
+    r = _artifact("compare", normalised, cand)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    verdict = r.stdout.strip().splitlines()[-1]
+    assert verdict.startswith("verdict: REPRODUCED STATISTICALLY: ") and "evaluation 6" in verdict
+    assert "has the reference's verdict" in verdict
+    assert "FAIL" not in r.stdout and "pass  C2:" in r.stdout
+    # --exact asks for the files themselves.
+    assert _artifact("compare", normalised, cand, "--exact").returncode == 1
+
+
+def test_one_training_seed_per_method_cannot_be_reproduced_statistically(tmp_path):
+    # The committed authors folder (one seed per method), its E2E run's training curve 5 points lower.
+    import csv
+
+    from safenav_artifact.statistical import compare_statistically
+
+    ref = _copy(ROOT / "results" / "authors", tmp_path / "ref")
+    cand = _copy(ref, tmp_path / "cand")
+    profile = json.loads((ref / "manifest.json").read_text())["profile"]
+    path = cand / "runs" / "e2e-s0" / "metrics.csv"
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        if row["rolling_success"] not in ("", "nan"):
+            row["rolling_success"] = str(float(row["rolling_success"]) - 0.05)
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    verdict = compare_statistically(ref, cand, profile, profile)
+    checks = {c.name: c for c in verdict.claims}
+    assert not verdict.ok and "C1" in verdict.failing
+    assert "one training seed per method" in checks["C1"].note
+    assert checks["C2"].passed and checks["C2"].note == "the same values in both folders"
+
+
+def test_an_episode_table_without_final_poses_compares_by_what_both_hold(quick_copy, tmp_path):
+    import pyarrow.parquet as pq
+
+    cand = _copy(quick_copy, tmp_path / "cand")
+    path = cand / "eval" / "tol-s1" / "episodes.parquet"
+    pq.write_table(pq.read_table(path).drop_columns(["final_x", "final_y", "final_yaw"]), path)
+    r = _artifact("compare", quick_copy, cand, "--json")
+    assert r.returncode == 0, r.stdout + r.stderr
+    item = {i["file"]: i for i in json.loads(r.stdout)["items"]}["eval/tol-s1/episodes.parquet"]
+    assert item["status"] == "equal" and item["older_format"] and "final_x" in item["note"]

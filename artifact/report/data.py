@@ -5,16 +5,23 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
 
-from safenav_recipes.run_dir import RunDir
+from safenav_recipes.errors import InputError
 
-from ..steps import run_name
+from ..layout import ResultsDir, run_name
+
+REFERENCE_PREFIX = "authors-"
+"""eval/ and verify/ names of the authors' released networks: "authors-<method>"."""
+
+
+class ReportError(InputError):
+    """A results folder whose files do not fit together (e.g. runs verified against different properties)."""
 
 CURVE_KEYS = ("step", "stage", "episodes", "rolling_success", "rolling_collision")
 
@@ -37,6 +44,8 @@ class FolderResults:
     """steps/**/*.json: the pipeline's step records (times)."""
     reference: dict[str, dict[str, Any]]
     """The authors' released networks, by method, where the folder holds them: {"evals", "verify"}."""
+    stage_rooms: dict[str, list[str]] = field(default_factory=dict)
+    """Per method, the room of each curriculum stage (from its runs' config.json)."""
 
     @property
     def methods(self) -> list[str]:
@@ -48,7 +57,15 @@ class FolderResults:
 
     @property
     def unseen(self) -> list[str]:
-        return [r for r in self.rooms if r != "finalEnv"]
+        """The test rooms no method trained in."""
+        trained = {room for rooms in self.stage_rooms.values() for room in rooms}
+        return [r for r in self.rooms if r not in trained]
+
+    @property
+    def properties(self) -> list[str]:
+        """The verified properties, in the order of the verification files (every run verified against each)."""
+        return verified_properties({run: rows for run, rows in self.verify.items()
+                                    if any(run in self.runs(m) for m in self.methods)}, self.out)
 
     def runs(self, method: str) -> list[str]:
         return [run_name(method, s) for s in self.profile["train_seeds"]]
@@ -67,26 +84,54 @@ class FolderResults:
 
 def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
     out = Path(out)
+    layout = ResultsDir(out)
     runs = [run_name(m, s) for m in profile["methods"] for s in profile["train_seeds"]]
     return FolderResults(
         out=out, profile=profile,
-        curves={run: read_metrics(RunDir(out / "runs" / run).metrics) for run in runs},
+        curves={run: read_metrics(layout.run(run).metrics) for run in runs},
         evals={run: read_eval_summary(out, run) for run in runs},
         verify={run: _verify_rows(out, run) for run in runs},
-        records=[json.loads(p.read_text()) for p in sorted((out / "steps").rglob("*.json"))],
+        records=[json.loads(p.read_text()) for p in layout.records()],
         reference=_reference(out),
+        stage_rooms=read_stage_rooms(out, profile),
     )
+
+
+def read_stage_rooms(out: Path, profile: dict[str, Any]) -> dict[str, list[str]]:
+    """Per method, the rooms of its curriculum's stages, from the first of its runs that holds a config.json."""
+    rooms = {}
+    for m in profile["methods"]:
+        for s in profile["train_seeds"]:
+            config = ResultsDir(out).run(run_name(m, s)).config
+            if config.exists():
+                rooms[m] = [stage["room"] for stage in json.loads(config.read_text())["curriculum"]["stages"]]
+                break
+    return rooms
+
+
+def verified_properties(verify: dict[str, list[dict[str, Any]]], out: Path) -> list[str]:
+    """The properties of the verification rows, in order of appearance; ReportError when runs disagree."""
+    found: dict[str, list[str]] = {run: list(dict.fromkeys(r["property"] for r in rows)) for run, rows in verify.items()}
+    if not found:
+        return []
+    first, props = next(iter(found.items()))
+    for run, other in found.items():
+        if set(other) != set(props):
+            raise ReportError(f"{Path(out) / 'verify'}: {run}.json verifies {other} but {first}.json verifies "
+                              f"{props}; verify every run against the same properties")
+    return props
 
 
 def read_eval_summary(out: Path, run: str) -> dict[str, dict[str, Any]]:
     """eval/<run>/summary.json's rows by room."""
-    return {row["room"]: row for row in json.loads((Path(out) / "eval" / run / "summary.json").read_text())["summary"]}
+    return {row["room"]: row for row in json.loads(ResultsDir(out).eval_summary(run).read_text())["summary"]}
 
 
 def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
     """verify/<run>.json rows, with the realizable-state rates of verify/<run>-states.json merged in."""
-    rows = json.loads((out / "verify" / f"{run}.json").read_text())["rows"]
-    states = out / "verify" / f"{run}-states.json"
+    layout = ResultsDir(out)
+    rows = json.loads(layout.verify(run).read_text())["rows"]
+    states = layout.states(run)
     if states.exists():
         extra = {(r["model"], r["property"]): r for r in json.loads(states.read_text())["rows"]}
         rows = [{**r, **{k: v for k, v in extra.get((r["model"], r["property"]), {}).items()
@@ -95,13 +140,16 @@ def _verify_rows(out: Path, run: str) -> list[dict[str, Any]]:
 
 
 def _reference(out: Path) -> dict[str, dict[str, Any]]:
+    """The authors' networks the folder holds evaluated and verified, by method (sorted by name)."""
     found = {}
-    for m in ("e2e", "tol", "ft"):
-        summary, verify = out / "eval" / f"authors-{m}" / "summary.json", out / "verify" / f"authors-{m}.json"
-        if summary.exists() and verify.exists():
-            found[m] = {"evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
-                        "verify": _verify_rows(out, f"authors-{m}")}
-    return found if len(found) == 3 else {}
+    layout = ResultsDir(out)
+    for summary in sorted((out / "eval").glob(f"{REFERENCE_PREFIX}*/summary.json")):
+        name = summary.parent.name
+        if layout.verify(name).exists():
+            found[name.removeprefix(REFERENCE_PREFIX)] = {
+                "evals": {row["room"]: row for row in json.loads(summary.read_text())["summary"]},
+                "verify": _verify_rows(out, name)}
+    return found
 
 
 def read_metrics(path: Path) -> dict[str, np.ndarray]:
@@ -113,7 +161,7 @@ def read_metrics(path: Path) -> dict[str, np.ndarray]:
 
 def episode_collisions(out: Path, run: str, rooms: list[str]) -> np.ndarray:
     """eval/<run>/episodes.parquet as 0/1 collisions, ordered by (room, seed, episode) so that runs line up."""
-    t = pq.read_table(Path(out) / "eval" / run / "episodes.parquet",
+    t = pq.read_table(ResultsDir(out).episodes(run),
                       columns=["room", "seed", "episode", "outcome"]).to_pylist()
     rows = sorted((r for r in t if r["room"] in rooms), key=lambda r: (rooms.index(r["room"]), r["seed"], r["episode"]))
     return np.array([r["outcome"] == "collision" for r in rows], float)
