@@ -12,6 +12,10 @@ path of the machine, and a study's own file and the shipped one of the same name
 by content. A TOML file is hashed by what it holds (its parsed tables), so comments and layout do
 not count; any other file by its bytes.
 
+A data file added later (the robot's robot.toml, once its constants left the code) is listed with its
+first content (`ADDED_FILE`): a record that lacks it is taken as made with that content, and a key leaves
+it out while it holds it, so records made before it existed keep their keys until the file is edited.
+
 Records made before input hashes existed hold none. Such a record is taken as made with the
 shipped data files as they were then (`LEGACY_INPUTS`, package data): it stays valid while each
 of its inputs listed there is unchanged, and reruns when one has changed. Inputs that were not
@@ -31,6 +35,8 @@ from pathlib import Path
 
 LEGACY_FILE: Traversable = resources.files(__package__) / "legacy_inputs.json"
 """The content hashes of the shipped data files when step records held no input hashes."""
+ADDED_FILE: Traversable = resources.files(__package__) / "added_inputs.json"
+"""The shipped data files added since, each with its first content hash."""
 
 
 def digest(path: str | Path | Traversable) -> str:
@@ -49,6 +55,24 @@ def digest(path: str | Path | Traversable) -> str:
 def legacy_inputs() -> dict[str, str]:
     """Label -> content hash of the shipped data files that records without input hashes were made with."""
     return json.loads(LEGACY_FILE.read_text())["inputs"]
+
+
+@cache
+def added_inputs() -> dict[str, str]:
+    """Label -> first content hash of each shipped data file that became an input after records were made."""
+    return {label: v["hash"] for label, v in json.loads(ADDED_FILE.read_text())["inputs"].items()}
+
+
+def keyed_inputs(digests: dict[str, str]) -> dict[str, str]:
+    """The inputs a step's key covers: all but the added files that still hold their first content."""
+    added = added_inputs()
+    return {label: h for label, h in digests.items() if added.get(label) != h}
+
+
+def as_read(record_inputs: dict[str, str], labels) -> dict[str, str]:
+    """A record's inputs with each added file it does not list (of `labels`) at its first content."""
+    added = added_inputs()
+    return {**{k: added[k] for k in labels if k in added}, **record_inputs}
 
 
 # -- the shipped files, by label ----------------------------------------------------------
@@ -148,13 +172,16 @@ def curriculum_room_inputs(path: str) -> tuple[tuple[str, str], ...]:
 
 
 def shipped_inputs() -> dict[str, str]:
-    """Label -> content hash of every shipped data file a step can read (what `LEGACY_INPUTS` froze)."""
+    """Label -> content hash of every shipped data file a step can read (what `LEGACY_FILE` froze, and the
+    files added since: `ADDED_FILE`)."""
     from safenav.room import room_names
     from safenav_recipes.curriculum import METHODS
 
     out = {f"curriculum:{m}": digest(shipped_curriculum(m)) for m in METHODS}
     out |= {f"room:{r}": digest(shipped_room(r)) for r in room_names()}
-    out |= {f"robot:rb_kairos/{name}": digest(f) for name, f in robot_files(shipped_robot("rb_kairos"))}
+    from safenav.robots import robot_names
+
+    out |= {f"robot:{r}/{name}": digest(f) for r in robot_names() for name, f in robot_files(shipped_robot(r))}
     out |= {"properties:theta": digest(shipped_properties("theta"))}
     out |= {f"network:authors-{m}": digest(shipped_network(m)) for m in ("e2e", "tol", "ft")}
     return dict(sorted(out.items()))

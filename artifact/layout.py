@@ -11,6 +11,8 @@
     <out>/verify/<run>-states.json       rates over realizable states and certificates
     <out>/verify/<run>-readings.json     the other readings of the properties (the authors' networks)
     <out>/tables/, <out>/figures/        what the report writes
+    <out>/study/<kind>/<name>[.toml]     copies of the study's own files (curricula, rooms, robots, properties),
+                                         so the folder's report, replays and videos find them
 
 A run is "<method>-s<seed>" (a trained run) or "authors-<method>" (the authors' released network
 for that method). The pipeline's steps and the report both go through `ResultsDir`, so the layout
@@ -22,6 +24,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from safenav_recipes.run_dir import RunDir
+
+STUDY_FOLDERS = {"curriculum": "curricula", "room": "rooms", "robot": "robots", "properties": "properties"}
+"""Where `study/` keeps each kind of a study's own file (a robot is a folder, the others TOML files)."""
 
 REFERENCE_METHODS = ("e2e", "tol", "ft")
 """The authors' released networks, one per method: runs "authors-<method>", models "authors:<method>"."""
@@ -97,6 +102,23 @@ class ResultsDir:
     def table(self, name: str) -> Path:
         """A table's file, by name with its suffix, e.g. "claims.json"."""
         return self.tables / name
+
+    def study_file(self, kind: str, name: str) -> Path:
+        """Where the folder keeps its study's own file of that kind and name (a robot: its folder)."""
+        sub = self.path / "study" / STUDY_FOLDERS[kind]
+        return sub / name if kind == "robot" else sub / f"{name}.toml"
+
+    def room_source(self, name: str) -> str:
+        """What the room loader takes for a room of this folder: the study's own file, else the shipped name."""
+        own = self.study_file("room", name)
+        return str(own) if own.is_file() else name
+
+    def robot_source(self, name: str | None) -> str | None:
+        """What the robot loader takes: the study's own robot folder, else the name (None: the preset's robot)."""
+        if name is None:
+            return None
+        own = self.study_file("robot", name)
+        return str(own) if own.is_dir() else name
 
     def relative(self, path: str | Path) -> str:
         """`path` relative to the folder, as records name their files (no path of this machine)."""

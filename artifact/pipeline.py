@@ -47,7 +47,7 @@ from safenav_artifact.numerics import numerics_state
 from safenav_recipes.atomic import write_json
 from safenav_recipes.records import SCHEMA
 
-from .inputs import digest, legacy_inputs
+from .inputs import added_inputs, as_read, digest, keyed_inputs, legacy_inputs
 from .layout import ResultsDir
 
 
@@ -259,8 +259,9 @@ class Pipeline:
             if sid not in keys:
                 s = self.steps[sid]
                 what = {"func": s.func, "config": s.config, "deps": [key(d) for d in s.deps]}
-                if self.digests[sid] and not legacy:  # a step that reads no file keeps the key it had
-                    what["inputs"] = self.digests[sid]
+                keyed = keyed_inputs(self.digests[sid])
+                if keyed and not legacy:  # a step that reads no file keeps the key it had
+                    what["inputs"] = keyed
                 keys[sid] = canonical_hash(what)
             return keys[sid]
 
@@ -327,7 +328,7 @@ class Pipeline:
     def _change(self, sid: str, rec: dict[str, Any]) -> str:
         """Why a record of this schema no longer fits the step."""
         s = self.steps[sid]
-        inputs = rec.get("inputs", {})
+        inputs = as_read(rec.get("inputs", {}), self.digests[sid])
         changed = sorted(k for k in set(inputs) | set(self.digests[sid]) if inputs.get(k) != self.digests[sid].get(k))
         if changed:
             return "input changed: " + ", ".join(changed)
@@ -338,7 +339,7 @@ class Pipeline:
         s = self.steps[sid]
         if rec.get("key") != self.legacy_keys[sid]:
             return _config_change(rec, s) or "its key changed"
-        before = legacy_inputs()
+        before = {**added_inputs(), **legacy_inputs()}
         changed = sorted(k for k, h in self.digests[sid].items() if k in before and before[k] != h)
         if changed:
             return "input changed since it ran: " + ", ".join(changed)

@@ -47,11 +47,34 @@ _RESUME_KEYS = ("config", "step", "optimizer", "episodes", "torch_rng")
 def config_hash(cfg: TrainConfig, curriculum: Curriculum) -> str:
     """sha256 of the canonical JSON of the config (minus `out`) and the resolved curriculum.
 
-    Fields added after runs were committed stay out at their defaults (safenav_recipes.records), so old
-    runs keep their hashes."""
+    A file the run reads counts by what it holds, not by where it is: a curriculum file by its stages, a
+    room file and a robot folder by their bytes. So an edited room or robot is another run, and a study
+    folder that moves keeps its runs. Fields added after runs were committed stay out at their defaults
+    (safenav_recipes.records), so old runs keep their hashes."""
     d = without_defaults({k: v for k, v in asdict(cfg).items() if k != "out"}, "run")
     d["curriculum"] = curriculum.as_dict()
+    if cfg.method.endswith(".toml"):
+        d["method"] = curriculum.name  # its stages are d["curriculum"]
+    for stage in d["curriculum"]["stages"]:
+        if stage["room"].endswith(".toml"):
+            stage["room"] = {"file": Path(stage["room"]).name, "sha256": _file_sha(Path(stage["room"]))}
+    if cfg.robot is not None:
+        d["robot"] = _robot_content(cfg.robot)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def _file_sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _robot_content(robot: str) -> dict[str, Any]:
+    """A robot (a shipped name or a folder) by name and the bytes of its data files."""
+    from safenav.robots import load_robot, robot_folder
+
+    spec = load_robot(robot)
+    folder = Path(str(robot_folder(spec)))
+    files = sorted(f for f in folder.rglob("*") if f.is_file() and f.suffix not in (".py", ".pyc"))
+    return {"name": spec.name, "files": {f.relative_to(folder).as_posix(): _file_sha(f) for f in files}}
 
 
 class RunDir:

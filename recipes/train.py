@@ -90,7 +90,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
 def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_after: int | None,
            group: str | None) -> dict[str, Any]:
     """Set up (or resume) the run; then per stage an env, optimizer and collector; per update log, best-k, checkpoint."""
-    preset = get_preset(cfg.preset)
+    preset = get_preset(cfg.preset, robot=cfg.robot)
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(preset.hidden_layers))
     chash = config_hash(cfg, curriculum)

@@ -2,6 +2,7 @@
 path figures whose episodes are the same for every method, colours from one palette."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -22,6 +23,7 @@ from safenav_recipes.evaluation import EvalConfig, evaluate, relabel, write_resu
 from safenav_recipes.evaluation.rollout import FINAL_POSE
 from safenav_recipes.policy import mlp
 
+ROOT = Path(__file__).resolve().parents[1]
 ROOM, EPISODES = "envTest3", 8
 
 
@@ -88,3 +90,21 @@ def test_colours_come_from_one_palette_over_the_folders_conditions(folder):
     five = FolderResults(out=folder.out, profile={**folder.profile, "methods": ["a", "b", "c", "d", "e"]},
                          curves={}, evals={}, verify={}, records=[], reference={})
     assert len({c.color for c in conditions(five)}) == 5
+
+
+def test_the_summary_shows_e2e_and_tol_crashes_of_the_folder_with_most_seeds(tmp_path):
+    """SUMMARY.md's crash maps read the committed quick folder's final poses; a folder without them is passed over."""
+    from safenav_artifact.report.summary_crashes import crash_figure, crash_section
+
+    quick = ROOT / "results" / "quick"
+    made = crash_figure(tmp_path, [quick])
+    assert made["rooms"] == ["envTest1", "envTest2", "envTest3", "envTest4", "envTest5"]
+    assert [r["label"].split()[0] for r in made["rows"]] == ["E2E", "ToL"]
+    for row, run in zip(made["rows"], ("e2e", "tol"), strict=True):
+        want = sum(r["outcome"] == "collision" and r["room"] == "envTest1" for s in (0, 1, 2)
+                   for r in pq.read_table(quick / "eval" / f"{run}-s{s}" / "episodes.parquet").to_pylist())
+        assert row["rooms"]["envTest1"]["collisions"] == want
+    lines = crash_section(tmp_path, [quick])
+    assert "![crash maps](summary_crashes.png)" in lines and (tmp_path / "summary_crashes.png").stat().st_size > 50_000
+    # results/paper-normalised's evaluations were written before final poses were recorded.
+    assert crash_section(tmp_path / "none", [ROOT / "results" / "paper-normalised"]) == []

@@ -17,6 +17,7 @@ from safenav.room import get_room
 from safenav.spawn import Spawn, spawn_rule
 from safenav.world import NavWorld
 from safenav_recipes.verification import certify as C
+from safenav_recipes.verification import episode_states as E
 from safenav_recipes.verification import realizable as R
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -214,18 +215,18 @@ def test_states_of_evaluation_episodes_are_re_simulated(tmp_path, trained, preco
 
     result = evaluate([str(TRAINED)], EvalConfig(rooms=("envTest1",), seeds=(5,), episodes=3, workers=1, num_envs=2))
     paths = write_results(result, tmp_path / "eval")
-    visited = R.episode_states(str(TRAINED), str(paths["episodes"]))
+    visited = E.episode_states(str(TRAINED), str(paths["episodes"]))
     steps = sum(result.episodes["steps"].to_pylist())
     assert visited["episodes"] == 3 and visited["matched"] == 3
     assert visited["steps"] == steps == len(visited["rooms"]["envTest1"])
-    rates = R.episode_rates(trained, preconditions, visited)
+    rates = E.episode_rates(trained, preconditions, visited)
     for pre, r in zip(preconditions, rates, strict=True):
         n = int(pre.holds(visited["rooms"]["envTest1"]).sum())
         assert r["total"]["states"] == n and r["total"]["visited"] == steps
     other = tmp_path / "other.pt"
     other.write_bytes(TRAINED.with_name("best-1.pt").read_bytes())
     with pytest.raises(V.VerificationInputError, match="holds no episode"):
-        R.episode_states(str(other), str(paths["episodes"]))
+        E.episode_states(str(other), str(paths["episodes"]))
 
 
 def test_report_table2_takes_realizable_rates_and_says_whether_the_order_holds(tmp_path):

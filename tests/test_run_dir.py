@@ -85,3 +85,40 @@ def test_layout(tmp_path):
     assert run.last == Path("runs/tol-s0/checkpoints/last.pt")
     assert run.stage(2, "rooms/finalEnv.toml") == Path("runs/tol-s0/checkpoints/stage-2-finalEnv.pt")
     assert run.checkpoint("best-1") == Path("runs/tol-s0/checkpoints/best-1.pt")
+
+
+def test_a_run_is_keyed_by_what_its_files_hold_not_where_they_are(tmp_path):
+    """A study's curriculum, room and robot files: the same content elsewhere is the same run; an edit of
+    the room or the robot is another run (so a pipeline never resumes a run made with the old file)."""
+    import shutil
+    from dataclasses import replace
+
+    from safenav_recipes.curriculum import load_curriculum
+    from safenav_recipes.run_dir import config_hash
+    from safenav_recipes.train_config import TrainConfig
+
+    root = Path(__file__).resolve().parents[1]
+
+    def study(where: Path) -> TrainConfig:
+        (where / "rooms").mkdir(parents=True)
+        shutil.copy(root / "envs" / "rooms" / "baseEnv.toml", where / "rooms" / "mine.toml")
+        (where / "mine.toml").write_text('name = "mine"\n[[stages]]\nroom = "rooms/mine.toml"\nsteps = 6000\n'
+                                         'freeze = []\n')
+        shutil.copytree(root / "envs" / "robots" / "compact_base", where / "robot")
+        return replace(TrainConfig(), method=str(where / "mine.toml"), robot=str(where / "robot"))
+
+    def key(cfg: TrainConfig) -> str:
+        return config_hash(cfg, load_curriculum(cfg.method, profile="paper", frames_per_batch=cfg.frames_per_batch,
+                                                n_hidden=2))
+
+    a, b = study(tmp_path / "a"), study(tmp_path / "b")
+    assert key(a) == key(b)
+    room = tmp_path / "b" / "rooms" / "mine.toml"
+    room.write_text(room.read_text().replace("height = 5.0", "height = 4.0", 1))
+    assert key(a) != key(b)
+    shutil.copy(tmp_path / "a" / "rooms" / "mine.toml", room)
+    assert key(a) == key(b)
+    spec = tmp_path / "b" / "robot" / "robot.toml"
+    spec.write_text(spec.read_text().replace("height = 0.35", "height = 0.30"))
+    assert key(a) != key(b)
+    assert key(replace(a, robot=None)) != key(a)

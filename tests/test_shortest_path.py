@@ -10,12 +10,14 @@ import shapely
 from shapely.geometry import Point, box
 from shapely.ops import unary_union
 
-from safenav.room import ROBOT_WIDTH, get_room, parse_room, room_names
+from safenav.preset import DEFAULT_ROBOT
+from safenav.robots import load_robot
+from safenav.room import get_room, parse_room, room_names
 from safenav.shortest_path import ShortestPaths
-from safenav.spawn import draw_spawn
+from safenav.spawn import draw_spawn, spawn_rule
 from safenav_recipes.evaluation.seeding import episode_spawn
 
-R = ROBOT_WIDTH / 2
+R = load_robot(DEFAULT_ROBOT).clearance  # the RB-Kairos's half-width
 
 # Evaluation episodes (room, seed, episode) whose start the earlier mitred growth put inside an obstacle.
 MITRE_INFINITE = [("envTest1", 1, 182), ("envTest1", 1, 834), ("envTest2", 0, 527), ("envTest2", 0, 905),
@@ -139,5 +141,5 @@ def test_every_start_the_collider_accepts_has_a_finite_path(room_name):
 def test_evaluation_episodes_that_mitred_corners_shut_in_have_a_path(room_name, seed, episode):
     room = get_room(room_name)
     spawn = episode_spawn(room, seed, episode)
-    assert room.robot_fits(*spawn.robot)
+    assert spawn_rule(room, load_robot(DEFAULT_ROBOT)).robot_fits(*spawn.robot)
     assert math.isfinite(ShortestPaths(room).length(spawn.robot[:2], spawn.goal))

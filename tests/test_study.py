@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from safenav_artifact.cli import main
-from safenav_artifact.inputs import digest, legacy_inputs, shipped_input, shipped_inputs
+from safenav_artifact.inputs import added_inputs, digest, legacy_inputs, shipped_input, shipped_inputs
 from safenav_artifact.pipeline import Pipeline
 from safenav_artifact.profiles import PROFILES, ProfileError, load_profile
 from safenav_artifact.steps import build_steps
@@ -97,7 +97,8 @@ def test_a_study_from_files_names_its_runs_and_rooms_by_name(finished):
         assert str(home) not in text and str(home.resolve()) not in text, rec
     train = json.loads((out / "steps" / "train" / "tol-s0.json").read_text())
     assert train["schema"] == 2 and set(train["inputs"]) == {"curriculum:tol", "room:baseEnv", "room:finalEnv",
-                                                             "robot:rb_kairos/rb_kairos.urdf"}
+                                                             "robot:rb_kairos/rb_kairos.urdf",
+                                                             "robot:rb_kairos/robot.toml"}
     assert train["inputs"]["curriculum:tol"] == digest(home / "curricula" / "tol.toml")
 
 
@@ -193,11 +194,16 @@ def test_the_frozen_hashes_are_the_shipped_files_of_the_last_code_without_input_
     paths = {"curriculum": "recipes/curricula/{}.toml", "room": "envs/rooms/{}.toml",
              "properties": "recipes/verification/properties/{}.toml", "robot": "envs/robots/{}"}
     nets = {"authors-e2e": "PPO_E2E.pth", "authors-tol": "PPO_TransferLearning.pth", "authors-ft": "PPO_FineTuning.pth"}
-    assert set(legacy_inputs()) == set(shipped_inputs()), "a shipped data file is missing from the frozen list"
-    for label, frozen in legacy_inputs().items():
+    added = json.loads((ROOT / "artifact" / "added_inputs.json").read_text())["inputs"]
+    assert set(legacy_inputs()) | set(added) == set(shipped_inputs()), "a shipped data file is in neither list"
+    assert not set(legacy_inputs()) & set(added)
+    frozen_at = {**{label: (h, doc["commit"]) for label, h in legacy_inputs().items()},
+                 **{label: (v["hash"], v["commit"]) for label, v in added.items()}}
+    assert {k: h for k, (h, _) in frozen_at.items() if k in added} == added_inputs()
+    for label, (frozen, commit) in frozen_at.items():
         kind, name = label.split(":", 1)
         rel = f"recipes/authors_nets/{nets[name]}" if kind == "network" else paths[kind].format(name)
-        blob = subprocess.run(["git", "show", f"{doc['commit']}:{rel}"], cwd=ROOT, capture_output=True,
+        blob = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=ROOT, capture_output=True,
                               check=True).stdout
         copy = tmp_path / label.replace(":", "_").replace("/", "_") / Path(rel).name
         copy.parent.mkdir()
@@ -242,6 +248,7 @@ BAD = [
     ("unknown-room", 'base = "quick"\neval_rooms = ["finalEnv", "attic"]\n', "field 'eval_rooms': unknown room 'attic'"),
     ("bad-room", 'base = "quick"\neval_rooms = ["bad-room.toml"]\n', "field 'eval_rooms': "),
     ("unknown-robot", 'base = "quick"\nrobot = "hoverboard"\n', "field 'robot': unknown robot 'hoverboard'"),
+    ("bad-robot", 'base = "quick"\nrobot = "./bad-robot"\n', "robot.toml: field lidar.height"),
     ("missing-properties", 'base = "quick"\nproperties = "none.toml"\n', "field 'properties': "),
     ("half-width", 'base = "quick"\nverify_half_width = 0.7\n', "field 'verify_half_width': must be a number in"),
     ("models", 'base = "quick"\nverify_models = 6\n', "field 'verify_models': must be at most 5"),
@@ -256,6 +263,8 @@ BAD = [
 def test_a_malformed_profile_file_is_refused_before_anything_runs(case, text, message, tmp_path, capsys):
     (tmp_path / "bad-stage.toml").write_text('[[stages]]\nroom = "finalEnv"\nsteps = 0\n')
     (tmp_path / "bad-room.toml").write_text('name = "bad"\n[walls]\ninterior = [-1.0, 4.0]\n')
+    shutil.copytree(ROOT / "envs" / "robots" / "compact_base", tmp_path / "bad-robot")
+    _edit(tmp_path / "bad-robot" / "robot.toml", "height = 0.35", "height = 0.1")  # inside its collider
     (tmp_path / "copy-of-tol.toml").write_text((ROOT / "recipes" / "curricula" / "tol.toml").read_text())
     profile = tmp_path / f"{case}.toml"
     profile.write_text(text)
@@ -325,6 +334,7 @@ def test_a_curriculum_names_rooms_beside_it_and_a_robot_folder_is_an_input(tmp_p
     assert cur.stages[0].room == str(tmp_path / "rooms" / "start.toml")
     shutil.copytree(ROOT / "envs" / "robots" / "rb_kairos", tmp_path / "robots" / "mini",
                     ignore=shutil.ignore_patterns("__pycache__"))
+    _edit(tmp_path / "robots" / "mini" / "robot.toml", 'name = "rb_kairos"', 'name = "mini"')
     profile = tmp_path / "study.toml"
     profile.write_text('base = "quick"\nmethods = ["e2e", "slow.toml"]\nrobot = "robots/mini"\n')
     study = load_profile(profile)
@@ -333,7 +343,8 @@ def test_a_curriculum_names_rooms_beside_it_and_a_robot_folder_is_an_input(tmp_p
     assert dict(steps["train/slow-s0"].inputs) == {
         "curriculum:slow": str(tmp_path / "slow.toml"), "room:start": str(tmp_path / "rooms" / "start.toml"),
         "room:finalEnv": shipped_input("room", "finalEnv")[1],
-        "robot:mini/rb_kairos.urdf": str(tmp_path / "robots" / "mini" / "rb_kairos.urdf")}
+        "robot:mini/rb_kairos.urdf": str(tmp_path / "robots" / "mini" / "rb_kairos.urdf"),
+        "robot:mini/robot.toml": str(tmp_path / "robots" / "mini" / "robot.toml")}
     assert "robot:mini/rb_kairos.urdf" in dict(steps["evaluate/e2e-s0"].inputs)
     assert not any(k.startswith("robot:") for k in dict(steps["verify/e2e-s0"].inputs))
     keys = Pipeline(list(steps.values()), tmp_path / "out").keys

@@ -75,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
     from safenav_recipes.run_lock import check_out_folder, hold_folder
 
     profile = get_profile(args.profile)
-    _check_robot(profile, args.plan)
     if args.jobs < 1:
         raise BadInput(f"--jobs must be at least 1, got {args.jobs}")
     out = check_out_folder(Path(args.out or Path("runs") / "reproduce" / profile.name))
@@ -119,6 +118,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
     manifest = {"schema": SCHEMA, "profile": profile.as_dict(), "code_version": code_version(), "machine": machine(),
                 "status": "incomplete", "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     write_json(manifest_path, manifest)
+    keep_study_files(profile, ResultsDir(out))
     records = _run_steps(args, pipeline, pending)
     if records is None:
         return EXIT_FAILED
@@ -196,19 +196,22 @@ def _other_code(plan, rerun: bool) -> list[str]:
     return lines
 
 
-def _check_robot(profile, plan: bool) -> None:
-    """A profile that names a robot needs a trainer and an evaluation that take one (a plan does not)."""
-    if profile.robot is None or plan:
-        return
-    from dataclasses import fields
+def keep_study_files(profile, layout) -> None:
+    """Copy the study's own files into the folder's study/ (atomically, file by file), so that its report,
+    replays and videos find them later; the step records key them by content, so a copy is the file it read."""
+    import shutil
 
-    from safenav_recipes.evaluation import EvalConfig
-    from safenav_recipes.train_config import TrainConfig
+    from safenav_recipes.atomic import atomic_path
 
-    missing = [c.__name__ for c in (TrainConfig, EvalConfig) if "robot" not in {f.name for f in fields(c)}]
-    if missing:
-        raise BadInput(f"profile {profile.name!r} names robot {profile.robot!r}, but this version's "
-                       f"{' and '.join(missing)} drive the preset's robot only")
+    for kind, name, path in profile.files:
+        dest = layout.study_file(kind, name)
+        sources = ([(dest / f.relative_to(path), f) for f in sorted(Path(path).rglob("*"))
+                    if f.is_file() and "__pycache__" not in f.parts] if kind == "robot" else [(dest, Path(path))])
+        for target, src in sources:
+            if target.is_file() and target.read_bytes() == src.read_bytes():
+                continue
+            with atomic_path(target) as tmp:
+                shutil.copyfile(src, tmp)
 
 
 def _check_held_results(out: Path, manifest_path: Path, profile: str) -> None:

@@ -69,6 +69,8 @@ def _add_realizable_arguments(p) -> None:
                    help="also judge the states visited in these evaluation episodes (re-simulated from their seeds)")
     g.add_argument("--certify-radius", action="store_true",
                    help="certified L-infinity radius around each of the first --certify-states qualifying states")
+    g.add_argument("--robot", metavar="NAME_OR_FOLDER",
+                   help="the robot whose poses, footprint and lidar make the states (default: the preset's)")
     g.add_argument("--realizable-states", type=int, default=10_000, help="qualifying states per property (10000)")
     g.add_argument("--certify-states", type=int, default=1_000, help="states per property to certify (1000)")
     g.add_argument("--max-candidates", type=int, default=20_000_000,
@@ -353,6 +355,7 @@ def _realizable(args, net, problems, rows) -> dict:
     from safenav.preset import get_preset
     from safenav_recipes.evaluation import TEST_ROOMS
     from safenav_recipes.verification import certify as C
+    from safenav_recipes.verification import episode_states as E
     from safenav_recipes.verification import over_states
     from safenav_recipes.verification import realizable as R
 
@@ -368,7 +371,10 @@ def _realizable(args, net, problems, rows) -> dict:
             raise BadInput(f"--{name.replace('_', '-')} must be at least 1")
     if args.seed < 0:  # numpy's own error would not name the option
         raise BadInput(f"--seed must be at least 0 with --states realizable, got {args.seed}")
-    preset = get_preset(args.preset)
+    try:
+        preset = get_preset(args.preset, robot=args.robot)
+    except ValueError as e:  # an unknown preset or robot, or a robot folder that does not load
+        raise BadInput(f"--robot: {e}" if args.robot else str(e)) from None
     by_name = {p.name: p for p in V.load_properties(args.properties_file)}
     props = [by_name[p.name] for p in problems]
     t0 = time.perf_counter()
@@ -395,8 +401,8 @@ def _realizable(args, net, problems, rows) -> dict:
             "certify_states": args.certify_states if args.certify_radius else 0}
     if args.states_file:
         with _progress("re-simulating evaluation episodes") as cb:
-            visited = R.episode_states(args.model, args.states_file, args.preset, progress=cb)
-        for row, ep in zip(rows, R.episode_rates(net, pres, visited, args.confidence), strict=True):
+            visited = E.episode_states(args.model, args.states_file, args.preset, progress=cb, robot=args.robot)
+        for row, ep in zip(rows, E.episode_rates(net, pres, visited, args.confidence), strict=True):
             row["episodes"] = _clean(ep)
         info["episodes"] = {"file": str(args.states_file), "episodes": visited["episodes"],
                             "matched": visited["matched"], "states": visited["steps"],

@@ -333,8 +333,14 @@ def _robot(r: _Reader, key: str, v: Any) -> str:
     path = r.path(key, v)
     if not path.is_dir():
         raise r.fail(key, f"{path}: no such robot folder")
-    r.own(key, "robot", path.name, path)
-    return path.name
+    from safenav.robots import RobotFileError, load_robot
+
+    try:
+        name = load_robot(path).name  # the name its robot.toml gives it
+    except RobotFileError as e:
+        raise r.fail(key, str(e)) from None
+    r.own(key, "robot", name, path)
+    return name
 
 
 def _properties(r: _Reader, key: str, v: Any) -> str:

@@ -55,6 +55,21 @@ class FolderResults:
     def rooms(self) -> list[str]:
         return list(self.profile["eval_rooms"])
 
+    def room_spec(self, name: str):
+        """A test room of the folder (a RoomSpec): the study's own copy (study/rooms/) or the shipped room."""
+        from safenav.room import get_room
+
+        return get_room(ResultsDir(self.out).room_source(name))
+
+    @property
+    def robot(self):
+        """The robot the folder's runs drove (a RobotSpec): the profile's (the study's own copy where it has one),
+        else its preset's."""
+        from safenav.preset import get_preset
+
+        robot = ResultsDir(self.out).robot_source(self.profile.get("robot"))
+        return get_preset(self.profile.get("preset", "paper"), robot=robot).robot
+
     @property
     def unseen(self) -> list[str]:
         """The test rooms no method trained in."""

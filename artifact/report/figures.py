@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -22,9 +22,13 @@ from matplotlib.patches import Patch  # noqa: E402
 from safenav_recipes.atomic import atomic_path  # noqa: E402
 from safenav_recipes.errors import InputError  # noqa: E402
 
+from ..layout import REFERENCE_METHODS, ResultsDir  # noqa: E402
 from ..paper_numbers import E2E_TRAINING_SUCCESS, METHOD_NAMES  # noqa: E402
-from ..steps import REFERENCE_METHODS  # noqa: E402
 from .data import FolderResults, read_eval_summary  # noqa: E402
+
+if TYPE_CHECKING:
+    from safenav.robots import RobotSpec
+    from safenav.room import RoomSpec
 
 WINDOW = 100  # episodes in the rolling rates of metrics.csv
 PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f",
@@ -56,7 +60,7 @@ def conditions(res: FolderResults) -> list[Condition]:
     """The folder's trained methods, then the authors' networks it evaluated, each with its palette colour."""
     found = [(m, method_name(m), tuple(res.runs(m)), False) for m in res.methods]
     found += [(f"authors-{m}", f"{method_name(m)} (authors')", (f"authors-{m}",), True) for m in REFERENCE_METHODS
-              if (res.out / "eval" / f"authors-{m}" / "summary.json").is_file()]
+              if ResultsDir(res.out).eval_summary(f"authors-{m}").is_file()]
     return [Condition(k, label, runs, authors, PALETTE[i % len(PALETTE)])
             for i, (k, label, runs, authors) in enumerate(found)]
 
@@ -223,8 +227,8 @@ def crash_points(res: FolderResults, cond: Condition, room: str) -> tuple[np.nda
 
     points, episodes, collisions = [], 0, 0
     for run in cond.runs:
-        path = res.out / "eval" / run / "episodes.parquet"
-        if "final_x" not in pq.read_schema(path).names:
+        path = ResultsDir(res.out).episodes(run)
+        if not path.is_file() or "final_x" not in pq.read_schema(path).names:
             return None
         t = pq.read_table(path, columns=["room", "outcome", "final_x", "final_y"]).to_pydict()
         for r, o, x, y in zip(t["room"], t["outcome"], t["final_x"], t["final_y"], strict=True):
@@ -240,8 +244,6 @@ def crash_points(res: FolderResults, cond: Condition, room: str) -> tuple[np.nda
 def crash_maps(res: FolderResults) -> list[dict[str, Any]] | None:
     """One figure per room: the room and, per condition, a dot where each of its collision episodes ended.
     None when the folder's evaluations hold no final poses (older files: `artifact evaluate --final-poses-for`)."""
-    from safenav.room import get_room
-
     conds = conditions(res)
     made = []
     for room in res.rooms:
@@ -249,7 +251,7 @@ def crash_maps(res: FolderResults) -> list[dict[str, Any]] | None:
         if any(d is None for d in data):
             return None
         fig, axes = _panels(len(conds))
-        spec = get_room(room)
+        spec = res.room_spec(room)
         for ax, c, (pts, n, k) in zip(axes, conds, data, strict=True):
             _room_axes(ax, spec, f"{c.label}: {k} collisions\nin {n:,} episodes")
             ax.scatter(pts[:, 0], pts[:, 1], s=9, color=c.color, alpha=0.6, lw=0, zorder=3)
@@ -263,20 +265,22 @@ def crash_maps(res: FolderResults) -> list[dict[str, Any]] | None:
     return made
 
 
-def path_episodes(room: str, seed: int, available: int, k: int = PATH_EPISODES) -> list[int]:
+def path_episodes(room: str | RoomSpec, seed: int, available: int, k: int = PATH_EPISODES,
+                  robot: RobotSpec | None = None) -> list[int]:
     """The first k episodes of `seed` (by index) whose goal is not in plain sight of the start: the shortest path
-    is at least 5 % longer than the straight line, so the paths show how a method goes round obstacles."""
+    is at least 5 % longer than the straight line, so the paths show how a method goes round obstacles.
+    `robot`: whose spawns and clearance (None: the presets' robot)."""
     import math
 
     from safenav.room import get_room
     from safenav.shortest_path import ShortestPaths
     from safenav_recipes.evaluation.seeding import episode_spawn
 
-    spec = get_room(room)
-    sp = ShortestPaths(spec)
+    spec = get_room(room) if isinstance(room, str) else room
+    sp = ShortestPaths(spec, None if robot is None else robot.clearance)
     out = []
     for e in range(available):
-        s = episode_spawn(spec, seed, e)
+        s = episode_spawn(spec, seed, e, robot)
         if sp.length(s.robot[:2], s.goal) > 1.05 * math.dist(s.robot[:2], s.goal):
             out.append(e)
             if len(out) == k:
@@ -297,16 +301,16 @@ def _traced_paths(res: FolderResults, conds: list[Condition]) -> dict[str, Any]:
     for c in conds:
         run = c.runs[0]
         settings = None  # read (its checkpoints found) only when something must be traced
-        sha = json.loads((res.out / "eval" / run / "summary.json").read_text())["checkpoints"][0]["sha256"]
+        sha = json.loads(ResultsDir(res.out).eval_summary(run).read_text())["checkpoints"][0]["sha256"]
         entry = data.get(run)
         if entry is None or entry.get("sha256") != sha:
             entry = data[run] = {"sha256": sha, "rooms": {}}
         for room in res.rooms:
-            eps = path_episodes(room, seed, res.profile["eval_episodes"])
+            eps = path_episodes(res.room_spec(room), seed, res.profile["eval_episodes"], robot=res.robot)
             if entry["rooms"].get(room, {}).get("episodes") == eps:
                 continue
             try:
-                settings = settings or read_settings(res.out / "eval" / run)
+                settings = settings or read_settings(ResultsDir(res.out).eval_dir(run), study=res.out)
             except InputError:  # its checkpoint is not in this folder: the path figures leave the condition out
                 data.pop(run, None)
                 break
@@ -322,14 +326,13 @@ def _traced_paths(res: FolderResults, conds: list[Condition]) -> dict[str, Any]:
 
 def path_figures(res: FolderResults) -> list[dict[str, Any]]:
     """One figure per room: the same few episodes (start, goal, path, outcome) for every condition side by side."""
-    from safenav.room import get_room
     from safenav_recipes.evaluation.seeding import episode_spawn
 
     data = _traced_paths(res, conditions(res))
     conds = [c for c in conditions(res) if set(res.rooms) <= set(data.get(c.runs[0], {}).get("rooms", {}))]
     made = []
     for room in res.rooms if conds else []:
-        spec = get_room(room)
+        spec = res.room_spec(room)
         fig, axes = _panels(len(conds))
         first = data[conds[0].runs[0]]["rooms"][room]
         seed, eps = first["seed"], first["episodes"]
@@ -341,7 +344,7 @@ def path_figures(res: FolderResults) -> list[dict[str, Any]]:
             for i, t in enumerate(traces):
                 col = _EPISODE_COLORS[i % len(_EPISODE_COLORS)]
                 xy = np.asarray(t["xy"])
-                spawn = episode_spawn(spec, seed, t["episode"])
+                spawn = episode_spawn(spec, seed, t["episode"], res.robot)
                 gx, gy = spawn.goal
                 ax.add_patch(plt.Rectangle((gx - 0.5, gy - 0.5), 1.0, 1.0, color=col, zorder=4))
                 ax.plot(xy[:, 0], xy[:, 1], color=col, lw=1.1, zorder=5)

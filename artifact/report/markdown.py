@@ -165,6 +165,11 @@ def _header(r: Report) -> list[str]:
     if profile.get("preset", "paper") != "paper":
         lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
                   "Presets; docs/fidelity.md).", ""]
+    if profile.get("robot") is not None:
+        robot = r.res.robot
+        lines += [f"**Robot**: `{robot.name}` ({robot.description or 'the profile names it'}): a "
+                  f"{robot.length:.2f} x {robot.width:.2f} m footprint, its lidar at {robot.lidar_height:.2f} m with a "
+                  f"{robot.lidar_range:g} m range; spawns, goal contact and shortest paths follow its footprint.", ""]
     if profile["train_profile"] != "paper":
         lines += [f"**This is the `{profile['name']}` profile**: training budgets are scaled by the profile "
                   f"(`{profile['train_profile']}`) and {profile['eval_episodes']} episodes per room and seed are "

@@ -23,8 +23,8 @@ import numpy as np  # noqa: E402
 
 from safenav_recipes.atomic import write_text  # noqa: E402
 from safenav_recipes.errors import InputError  # noqa: E402
-from safenav_recipes.run_dir import RunDir  # noqa: E402
 
+from ..layout import ResultsDir, run_name  # noqa: E402
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, method_name  # noqa: E402
 from .claims import (  # noqa: E402
     COLLISION_CLAIM,
@@ -36,12 +36,13 @@ from .claims import (  # noqa: E402
     success_claim,
     tol_claim,
 )
-from .data import FolderResults, read_eval_summary, read_metrics, read_stage_rooms, run_name  # noqa: E402
+from .data import FolderResults, read_eval_summary, read_metrics, read_stage_rooms  # noqa: E402
 from .figures import save_figure  # noqa: E402
 from .lottery import LOTTERY_FILE, reaches  # noqa: E402
 from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
 from .reference_policies import CLAIMS_FILE as REFERENCE_CLAIMS_FILE  # noqa: E402
 from .statistics import METHOD_SENTENCE  # noqa: E402
+from .summary_crashes import crash_section  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -149,13 +150,13 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     profile = _profile(folder)
     if profile is None:
         return None
-    seeds = [s for s in profile["train_seeds"] if RunDir(folder / "runs" / run_name("e2e", s)).is_done()]
+    seeds = [s for s in profile["train_seeds"] if ResultsDir(folder).run(run_name("e2e", s)).is_done()]
     if not seeds:
         return {}
     runs = [run_name("e2e", s) for s in seeds]
     stage_rooms = read_stage_rooms(folder, profile)
     res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
-                        curves={r: read_metrics(RunDir(folder / "runs" / r).metrics) for r in runs}, evals={}, verify={},
+                        curves={r: read_metrics(ResultsDir(folder).run(r).metrics) for r in runs}, evals={}, verify={},
                         records=[], reference={}, stage_rooms=stage_rooms)
     found = {}
     for measure in (steps_claim, success_claim):
@@ -163,8 +164,8 @@ def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
         claim["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
         found[claim["id"]] = claim
     evaluated = [m for m in profile["methods"] if all(
-        (folder / "eval" / run_name(m, s) / name).exists() for s in profile["train_seeds"]
-        for name in ("summary.json", "episodes.parquet"))]
+        p.exists() for s in profile["train_seeds"]
+        for p in (ResultsDir(folder).eval_summary(run_name(m, s)), ResultsDir(folder).episodes(run_name(m, s))))]
     if "e2e" in evaluated:
         res = FolderResults(out=folder, profile={**profile, "methods": evaluated}, curves={},
                             evals={run_name(m, s): read_eval_summary(folder, run_name(m, s))
@@ -225,7 +226,8 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
              "![summary](summary.png)", "",
              "Each claim's effect with its 95 % interval, one row per condition; the paper's value dashed "
              "(hollow: a value without an interval).", "",
-             *_lottery_section(root, conds)]
+             *_lottery_section(root, conds),
+             *crash_section(root, list(dict.fromkeys(c.folder for c in conds)))]
     write_text(root / "SUMMARY.md", "\n".join(lines))
     _figure(root, conds, found)
     return {c.title: v for c, v in found.items() if v is not None}

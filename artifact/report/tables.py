@@ -11,6 +11,7 @@ import numpy as np
 
 from safenav_recipes.atomic import write_text
 
+from ..layout import ResultsDir
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name, paper_table1, paper_table2
 from .data import FolderResults
 
@@ -179,7 +180,7 @@ READING_NAMES = {("meaning", "box"): "by meaning, box", ("meaning", "flags"): "b
 
 def readings_present(out: Path, methods: list[str]) -> bool:
     """Whether every one of the authors' networks `methods` was verified under both readings."""
-    return bool(methods) and all((Path(out) / "verify" / f"authors-{m}-readings.json").exists() for m in methods)
+    return bool(methods) and all(ResultsDir(out).readings(f"authors-{m}").exists() for m in methods)
 
 
 def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[str, Any]:
@@ -197,7 +198,7 @@ def table2_readings(res: FolderResults, t2: dict[str, dict[str, Any]]) -> dict[s
     methods = paper_order(list(res.reference))
     props = res.properties
     for m in methods:
-        data = json.loads((res.out / "verify" / f"authors-{m}-readings.json").read_text())
+        data = json.loads(ResultsDir(res.out).readings(f"authors-{m}").read_text())
         compiled = data["literal"]
         literal_name = compiled[0]["name"]
         r = {key: {} for key in READINGS}

@@ -129,6 +129,11 @@ def _folder(folder: str) -> Traversable | Path:
     return Path(folder)
 
 
+def robot_folder(spec: RobotSpec) -> Traversable | Path:
+    """The folder a robot was read from (a shipped robot's package-data folder, or the path given)."""
+    return _folder(spec.folder)
+
+
 def robot_names() -> list[str]:
     """The robots shipped with the project."""
     return sorted(f.name for f in ROBOTS_DIR.iterdir() if f.is_dir() and (f / SPEC_FILE).is_file())

@@ -20,7 +20,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from safenav.preset import get_preset
+from safenav.preset import DEFAULT_ROBOT, get_preset
+from safenav.robots import load_robot
 from safenav.room import get_room
 
 from .config import EvalConfig, EvaluationError
@@ -42,10 +43,14 @@ class EvalSettings:
     config: EvalConfig
 
 
-def read_settings(eval_dir: str | Path) -> EvalSettings:
+def read_settings(eval_dir: str | Path, study: str | Path | None = None) -> EvalSettings:
     """The settings of the evaluation in `eval_dir` (its summary.json), its checkpoints found and their hashes
-    checked; EvaluationError names what does not fit."""
+    checked; EvaluationError names what does not fit. Rooms and a robot that the results folder `study` (by
+    default the one holding eval/<run>/) keeps copies of in its study/ are taken from there."""
+    from safenav_artifact.layout import ResultsDir
+
     eval_dir = Path(eval_dir)
+    held = ResultsDir(eval_dir.parent.parent if study is None else study)
     doc = _summary(eval_dir)
     names, paths = [], []
     for c in doc["checkpoints"]:
@@ -57,9 +62,10 @@ def read_settings(eval_dir: str | Path) -> EvalSettings:
         paths.append(str(found))
     onnx = {c["preset"] for c in doc["checkpoints"] if c["kind"] == "onnx"}
     run = doc.get("run", {})
-    config = EvalConfig(rooms=tuple(doc["rooms"]), seeds=tuple(doc["seeds"]), episodes=int(doc["episodes_per_seed"]),
-                        greedy=doc["action_selection"] == "greedy", num_envs=int(run.get("num_envs", 64)),
-                        workers=int(run.get("workers", 1)), onnx_preset=onnx.pop() if onnx else "paper")
+    config = EvalConfig(rooms=tuple(held.room_source(r) for r in doc["rooms"]), seeds=tuple(doc["seeds"]),
+                        episodes=int(doc["episodes_per_seed"]), greedy=doc["action_selection"] == "greedy",
+                        num_envs=int(run.get("num_envs", 64)), workers=int(run.get("workers", 1)),
+                        onnx_preset=onnx.pop() if onnx else "paper", robot=held.robot_source(doc.get("robot")))
     return EvalSettings(tuple(names), tuple(paths), config)
 
 
@@ -123,8 +129,11 @@ def replay(paths: list[str], config: EvalConfig, room: str, wanted: list[tuple[i
     runs them: each in its own task of that evaluation, run until the traced episodes have ended."""
     import torch
 
-    if room not in map(str, config.rooms):
+    # A room by its name or as the config gives it (a shipped name or a room file).
+    given = {**{get_room(str(r)).name: str(r) for r in config.rooms}, **{str(r): str(r) for r in config.rooms}}
+    if room not in given:
         raise EvaluationError(f"room {room!r} is not one of the evaluation's rooms {list(config.rooms)}")
+    room = given[room]
     for _, seed, e in wanted:
         if seed not in config.seeds or not 0 <= e < config.episodes:
             raise EvaluationError(f"seed {seed}, episode {e} is not an episode of the evaluation (seeds "
@@ -146,9 +155,10 @@ def replay(paths: list[str], config: EvalConfig, room: str, wanted: list[tuple[i
             traces = {index[j]: Trace() for j in mine}
             for src in task.sources:
                 policies.setdefault(src, load_policy(src))
-            cols = rollout(spec, get_preset(task.preset),
+            preset = get_preset(task.preset, robot=task.robot)
+            cols = rollout(spec, preset,
                            {pid: policies[src] for pid, src in zip(task.policy_ids, task.sources, strict=True)},
-                           task.jobs, num_envs=task.num_envs, greedy=task.greedy, paths=PathCache(spec),
+                           task.jobs, num_envs=task.num_envs, greedy=task.greedy, paths=PathCache(spec, preset.robot),
                            traces=traces)
             for j in mine:
                 at = np.flatnonzero((cols["policy"] == j[0]) & (cols["seed"] == j[1]) & (cols["episode"] == j[2]))[0]
@@ -188,8 +198,12 @@ def recompute_shortest_paths(eval_dir: str | Path) -> dict[str, Any]:
     rooms = np.asarray(table["room"].to_pylist(), dtype=object)
     sx, sy, gx, gy = (table[c].to_numpy() for c in ("start_x", "start_y", "goal_x", "goal_y"))
     new = np.empty(len(rooms))
+    from safenav_artifact.layout import ResultsDir
+
+    held = ResultsDir(eval_dir.parent.parent)
+    robot = load_robot(held.robot_source(doc.get("robot")) or DEFAULT_ROBOT)
     for room in np.unique(rooms):
-        cache = PathCache(get_room(str(room)))
+        cache = PathCache(get_room(held.room_source(str(room))), robot)
         for i in np.flatnonzero(rooms == room):
             new[i] = cache.length(np.array([sx[i], sy[i]]), np.array([gx[i], gy[i]]))
     old = table["shortest_path"].to_numpy()

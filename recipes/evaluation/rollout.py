@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from safenav.preset import Preset
+from safenav.robots import RobotSpec
 from safenav.room import RoomSpec
 from safenav.spawn import Spawn
 
@@ -38,10 +39,11 @@ _DTYPES = {"policy": np.int32, "seed": np.int64, "episode": np.int64, "outcome":
 class PathCache:
     """Shortest start-goal lengths of one room; the same spawns recur for every checkpoint."""
 
-    def __init__(self, room: RoomSpec):
+    def __init__(self, room: RoomSpec, robot: RobotSpec | None = None):
+        """`robot`: whose clearance the paths keep (None: the presets' robot)."""
         from safenav.shortest_path import ShortestPaths
 
-        self.paths = ShortestPaths(room)
+        self.paths = ShortestPaths(room, None if robot is None else robot.clearance)
         self.cache: dict[tuple[float, ...], float] = {}
 
     def length(self, start: np.ndarray, goal: np.ndarray) -> float:
@@ -164,7 +166,8 @@ def rollout(room: RoomSpec, preset: Preset, policies: dict[int, Policy], jobs: S
         return {c: np.zeros(0) for c in COLUMNS}
     clock = [(time.perf_counter(), time.process_time())]  # start, loop start, first parking, end
     slots = _Slots(room, preset, jobs, num_envs, greedy,
-                   spawn_fn or (lambda seed, e: episode_spawn(room, seed, e)), paths or PathCache(room))
+                   spawn_fn or (lambda seed, e: episode_spawn(room, seed, e, preset.robot)),
+                   paths or PathCache(room, preset.robot))
     world = slots.world
     if traces:
         slots.traces = traces

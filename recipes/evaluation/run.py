@@ -11,6 +11,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from safenav.robots import load_robot
 from safenav.room import get_room
 
 from .config import EvalConfig, check_request
@@ -74,4 +75,6 @@ def _meta(config: EvalConfig, sources: list[PolicySource], workers: int) -> dict
         "deviation": "(path_length + final_goal_distance) / shortest_path over successful episodes",
         "deviation_ci": "95% Student t interval of the mean (scipy.stats.t)",
         "run": {"num_envs": config.num_envs, "workers": workers},
+        # Named, never a path: a study's robot folder is found again in its results folder's study/.
+        **({} if config.robot is None else {"robot": load_robot(config.robot).name}),
     }

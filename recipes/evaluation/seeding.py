@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from safenav.robots import RobotSpec
 from safenav.room import RoomSpec
 from safenav.spawn import Spawn, draw_spawn
 
 
-def episode_spawn(room: RoomSpec, seed: int, episode: int) -> Spawn:
-    """Start and goal of episode `episode` of (room, seed): a function of those alone."""
-    return draw_spawn(room, np.random.default_rng([seed, episode]))
+def episode_spawn(room: RoomSpec, seed: int, episode: int, robot: RobotSpec | None = None) -> Spawn:
+    """Start and goal of episode `episode` of (room, seed) for `robot` (None: the presets' robot): a function
+    of those alone."""
+    return draw_spawn(room, np.random.default_rng([seed, episode]), robot)
 
 
 def action_uniforms(seed: int, episode: int, n: int) -> np.ndarray:

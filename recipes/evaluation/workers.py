@@ -29,7 +29,7 @@ Part = tuple[str, dict, dict[str, Any]]
 
 _worker_progress: Any = None
 _worker_policies: dict[PolicySource, Policy] = {}
-_worker_paths: dict[str, PathCache] = {}
+_worker_paths: dict[tuple[str, str | None], PathCache] = {}
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,8 @@ class _Task:
     jobs: tuple[Job, ...]
     num_envs: int
     greedy: bool
+    robot: str | None = None
+    """The robot (a name or a folder); None = the preset's."""
 
 
 def resolve_workers(config: EvalConfig, n_episodes: int) -> int:
@@ -64,7 +66,7 @@ def plan_tasks(sources: Sequence[PolicySource], config: EvalConfig, workers: int
                 share = tuple(jobs[w::workers])
                 if share:
                     tasks.append(_Task(str(room_name), preset, tuple(sources[i] for i in pids), pids, share,
-                                       config.num_envs, config.greedy))
+                                       config.num_envs, config.greedy, config.robot))
     return tasks
 
 
@@ -83,8 +85,9 @@ def _run_task(task: _Task, progress: Callable[[int], None] | None = None) -> Par
         if src not in _worker_policies:
             _worker_policies[src] = load_policy(src)
         policies[pid] = _worker_policies[src]
-    if task.room not in _worker_paths:
-        _worker_paths[task.room] = PathCache(room)
+    preset = get_preset(task.preset, robot=task.robot)
+    if (task.room, task.robot) not in _worker_paths:
+        _worker_paths[task.room, task.robot] = PathCache(room, preset.robot)
     if progress is None and _worker_progress is not None:
         progress = _worker_progress.put
     import torch
@@ -96,8 +99,8 @@ def _run_task(task: _Task, progress: Callable[[int], None] | None = None) -> Par
     stats: dict[str, Any] = {}
     cpu0 = time.process_time()
     try:
-        cols = rollout(room, get_preset(task.preset), policies, task.jobs, num_envs=task.num_envs,
-                       greedy=task.greedy, paths=_worker_paths[task.room], progress=progress, stats=stats)
+        cols = rollout(room, preset, policies, task.jobs, num_envs=task.num_envs, greedy=task.greedy,
+                       paths=_worker_paths[task.room, task.robot], progress=progress, stats=stats)
     finally:
         torch.set_num_threads(threads)
     stats["cpu_s"] = time.process_time() - cpu0
