@@ -1,7 +1,7 @@
 """Obstacle-aware shortest path lengths, for the path-deviation metric: an exact tangent graph.
 
-The model: a disc of radius equal to the robot's half-width (the narrowest it can pass, moving
-sideways or forwards; the collider contains that disc at every heading, so every pose the collider
+The model: a disc of radius equal to the robot's clearance (its spec's; by default its half-width, the
+narrowest it can pass, moving sideways or forwards; the collider contains that disc at every heading, so every pose the collider
 accepts is free for it). Its centre may go wherever its distance to every box and sphere is at
 least that radius and the walls are that far away: the obstacles grown by the disc, their true
 Minkowski sums (rounded corners, not mitred ones).
@@ -26,7 +26,7 @@ import shapely
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
-from .room import ROBOT_WIDTH, RoomSpec
+from .room import RoomSpec
 
 TOL = 1e-9
 """Metres: a point or segment this close to a grown obstacle's boundary counts as free."""
@@ -38,7 +38,13 @@ _TAU = 2 * math.pi
 class ShortestPaths:
     """Shortest obstacle-aware path lengths between points of one room (see the module docstring)."""
 
-    def __init__(self, room: RoomSpec, clearance: float = ROBOT_WIDTH / 2):
+    def __init__(self, room: RoomSpec, clearance: float | None = None):
+        """`clearance`: the robot's (`RobotSpec.clearance`); None takes the shipped presets' robot's."""
+        if clearance is None:
+            from .preset import DEFAULT_ROBOT
+            from .robots import load_robot
+
+            clearance = load_robot(DEFAULT_ROBOT).clearance
         r = self.r = float(clearance)
         hx, hy = room.interior[0] / 2, room.interior[1] / 2
         self._lo, self._hi = np.array([-hx + r, -hy + r]), np.array([hx - r, hy - r])
