@@ -1,5 +1,7 @@
-"""Studies from files: a profile file names its curricula, rooms and property file, and a step reruns exactly
-when a file it reads changes (real trainings, evaluations, verifications and reports, at a tiny scale)."""
+"""Studies from files: a profile file names its curricula (a fourth among them), rooms (a new one), robot (a
+second one) and property file (a sixth property); each new item shows in the tables, figures, REPORT.md and
+SUMMARY.md, and a step reruns exactly when a file it reads changes (real trainings, evaluations,
+verifications, reports and summaries, at a tiny scale)."""
 
 import json
 import shutil
@@ -19,19 +21,23 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = '''base = "quick"
 name = "study"
 train_profile = "paper"
-methods = ["curricula/e2e.toml", "curricula/tol.toml", "curricula/ft.toml"]
+methods = ["curricula/e2e.toml", "curricula/tol.toml", "curricula/ft.toml", "curricula/tol-slow.toml"]
 train_seeds = [0]
-eval_rooms = ["finalEnv", "rooms/envTest1.toml"]
+eval_rooms = ["finalEnv", "rooms/envTest1.toml", "rooms/corridor.toml"]
 eval_seeds = [0]
 eval_episodes = 2
+robot = "robots/mini_base"
+properties = "properties/six.toml"
 verify_models = 1
 verify_half_width = 0.05
 verify_confidence = 0.9
 bracket_boxes = 8
 realizable_states = 20
 certify_states = 2
-properties = "properties/theta.toml"
 '''
+"""A study from files alone: the paper's three methods and a fourth curriculum (tol-slow), a copy of a shipped
+room and a new one (corridor), a second robot (mini_base, a copy of compact_base) and a sixth property
+(Theta5), each its own file."""
 
 CURRICULA = {
     "e2e": '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = []\n',
@@ -40,17 +46,71 @@ CURRICULA = {
            '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = [0, 1]\n',
     "ft": '[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = []\n'
           '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = []\n',
+    # The fourth method: three stages, freezing the first layer only after the second.
+    "tol-slow": '[[stages]]\nroom = "baseEnv"\nsteps = 6000\nfreeze = []\n'
+                '[[stages]]\nroom = "intEnv"\nsteps = 6000\nfreeze = []\n'
+                '[[stages]]\nroom = "finalEnv"\nsteps = 6000\nfreeze = [0]\n',
 }
+METHODS = tuple(CURRICULA)
+
+CORRIDOR = '''# A long corridor between two walls of boxes, a pillar in its middle.
+name = "corridor"
+role = "test"
+
+[walls]
+interior = [48.0, 48.0]
+thickness = 2.0
+height = 5.0
+
+[spawn]
+grid = [-20, 19]
+
+[goal]
+size = [1.0, 1.0]
+
+[[box]]
+name = "north wall"
+center = [0.0, 6.0]
+size = [36.0, 1.5]
+yaw_deg = 0.0
+height = 5.0
+
+[[box]]
+name = "south wall"
+center = [0.0, -6.0]
+size = [36.0, 1.5]
+yaw_deg = 0.0
+height = 5.0
+
+[[sphere]]
+name = "pillar"
+center = [0.0, 0.0, 1.0]
+radius = 1.0
+'''
+
+SIXTH = '''
+[[property]]
+name = "Theta5"
+description = "obstacle near in front, whatever the target: do not go straight"
+near = ["front"]
+allowed = ["left", "right"]
+forbidden = ["straight"]
+'''
 
 
 def _study(folder: Path) -> Path:
-    """A study of the paper's three methods with its own curriculum, room and property files (copies)."""
-    for d in ("curricula", "rooms", "properties"):
+    """The study's files under `folder`; its profile file."""
+    for d in ("curricula", "rooms", "properties", "robots"):
         (folder / d).mkdir(parents=True, exist_ok=True)
     for name, text in CURRICULA.items():
         (folder / "curricula" / f"{name}.toml").write_text(f'name = "{name}"\n' + text)
     shutil.copy(ROOT / "envs" / "rooms" / "envTest1.toml", folder / "rooms" / "envTest1.toml")
-    shutil.copy(ROOT / "recipes" / "verification" / "properties" / "theta.toml", folder / "properties" / "theta.toml")
+    (folder / "rooms" / "corridor.toml").write_text(CORRIDOR)
+    theta = (ROOT / "recipes" / "verification" / "properties" / "theta.toml").read_text()
+    (folder / "properties" / "six.toml").write_text(theta + SIXTH)
+    robot = folder / "robots" / "mini_base"
+    shutil.copytree(ROOT / "envs" / "robots" / "compact_base", robot)
+    _edit(robot / "robot.toml", 'name = "compact_base"', 'name = "mini_base"')
     (folder / "study.toml").write_text(TINY)
     return folder / "study.toml"
 
@@ -75,31 +135,58 @@ def _edit(path: Path, old: str, new: str) -> None:
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
-    """A study whose pipeline has run once to the end (3 trainings, 3 x 3 test steps, the report)."""
+    """A study whose pipeline has run once to the end (4 trainings, 4 x 3 test steps, the report), and its
+    summary."""
     home = tmp_path_factory.mktemp("study")
     profile = _study(home)
-    out = home / "out"
+    out = home / "results" / "study"
     assert main(["reproduce-all", "--profile", str(profile), "--out", str(out), "--jobs", "1", "--no-compare"]) == 0
+    assert main(["summarize", str(out), "--results", str(home / "results")]) == 0
     return home, profile, out
 
 
 def test_a_study_from_files_names_its_runs_and_rooms_by_name(finished):
     home, profile, out = finished
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["profile"]["methods"] == ["e2e", "tol", "ft"] and manifest["profile"]["properties"] == "theta"
+    assert manifest["profile"]["methods"] == list(METHODS)
+    assert manifest["profile"]["robot"] == "mini_base" and manifest["profile"]["properties"] == "six"
     assert "files" not in manifest["profile"]
-    for run in ("e2e-s0", "tol-s0", "ft-s0"):
-        rooms = [r["room"] for r in json.loads((out / "eval" / run / "summary.json").read_text())["summary"]]
-        assert sorted(rooms) == ["envTest1", "finalEnv"]
+    for run in (f"{m}-s0" for m in METHODS):
+        summary = json.loads((out / "eval" / run / "summary.json").read_text())
+        assert sorted(r["room"] for r in summary["summary"]) == ["corridor", "envTest1", "finalEnv"]
+        assert summary["robot"] == "mini_base"  # its spawn rule, footprint and lidar made the episodes
+    stages = json.loads((out / "runs" / "tol-slow-s0" / "config.json").read_text())["curriculum"]["stages"]
+    assert [Path(s["room"]).stem for s in stages] == ["baseEnv", "intEnv", "finalEnv"]
     # The records hold the files' labels and hashes, never their paths.
-    for rec in out.glob("steps/**/*.json"):
+    for rec in [*out.glob("steps/**/*.json"), out / "REPORT.md", out / "manifest.json", home / "results" / "SUMMARY.md"]:
         text = rec.read_text()
         assert str(home) not in text and str(home.resolve()) not in text, rec
     train = json.loads((out / "steps" / "train" / "tol-s0.json").read_text())
     assert train["schema"] == 2 and set(train["inputs"]) == {"curriculum:tol", "room:baseEnv", "room:finalEnv",
-                                                             "robot:rb_kairos/rb_kairos.urdf",
-                                                             "robot:rb_kairos/robot.toml"}
+                                                             "robot:mini_base/compact_base.urdf",
+                                                             "robot:mini_base/robot.toml"}
     assert train["inputs"]["curriculum:tol"] == digest(home / "curricula" / "tol.toml")
+    # The study's files travel with its results, so its report and replays find them.
+    for rel in ("rooms/corridor.toml", "curricula/tol-slow.toml", "properties/six.toml", "robots/mini_base/robot.toml"):
+        assert (out / "study" / rel).is_file(), rel
+
+
+def test_every_new_item_is_in_the_tables_figures_and_reports(finished):
+    home, _, out = finished
+    table1 = (out / "tables" / "table1_collision_gain.md").read_text()
+    assert "corridor" in table1 and "tol-slow" in table1
+    table2 = (out / "tables" / "table2_violation_rate.md").read_text()
+    assert "Theta5" in table2 and "tol-slow" in table2
+    for name in ("crashes-corridor.png", "paths-corridor.png", "training.png", "testing.png"):
+        assert (out / "figures" / name).stat().st_size > 10_000, name
+    paths = json.loads((out / "figures" / "paths.json").read_text())
+    assert set(paths) == {f"{m}-s0" for m in METHODS} and "corridor" in paths["tol-slow-s0"]["rooms"]
+    report = (out / "REPORT.md").read_text()
+    for item in ("tol-slow", "corridor", "Theta5", "mini_base", "figures/crashes-corridor.png", "6 properties"):
+        assert item in report, item
+    summary = (home / "results" / "SUMMARY.md").read_text()
+    for item in ("`study`", "tol-slow", "corridor", "summary_crashes.png"):
+        assert item in summary, item
 
 
 def test_an_edited_curriculum_reruns_its_method_and_the_report_only(finished, capsys):
@@ -114,7 +201,7 @@ def test_an_edited_curriculum_reruns_its_method_and_the_report_only(finished, ca
     before = {p: p.read_bytes() for p in out.glob("steps/**/*.json")}
     assert main(["reproduce-all", "--profile", str(profile), "--out", str(out), "--jobs", "1", "--no-compare"]) == 0
     err = capsys.readouterr().err
-    assert "5 of 13 steps to run" in err
+    assert "5 of 17 steps to run" in err
     changed = {p.relative_to(out / "steps").as_posix() for p in before if p.read_bytes() != before[p]}
     assert changed == {"train/tol-s0.json", "evaluate/tol-s0.json", "verify/tol-s0.json", "states/tol-s0.json",
                        "report.json"}
@@ -123,33 +210,46 @@ def test_an_edited_curriculum_reruns_its_method_and_the_report_only(finished, ca
     assert _runs(_plan(profile, out, capsys)) == set()
 
 
-def test_an_edited_room_or_property_file_reruns_what_reads_it(finished, capsys, tmp_path):
+EDITS = {
+    "curricula/tol-slow.toml": ("freeze = [0]", "freeze = [0, 1]"),
+    "rooms/envTest1.toml": ("height = 5.0\n", "height = 4.0\n"),
+    "rooms/corridor.toml": ("radius = 1.0", "radius = 1.5"),
+    "properties/six.toml": ("threshold = 0.25", "threshold = 0.3"),
+    "robots/mini_base/robot.toml": ("height = 0.35", "height = 0.30"),
+    "study.toml": ("eval_episodes = 2", "eval_episodes = 3"),
+}
+"""One edit per file of the study."""
+RERUNS = {
+    "curricula/tol-slow.toml": {f"{k}/tol-slow-s0" for k in ("train", "evaluate", "verify", "states")},
+    "rooms/envTest1.toml": {f"{k}/{m}-s0" for k in ("evaluate", "states") for m in METHODS},
+    "rooms/corridor.toml": {f"{k}/{m}-s0" for k in ("evaluate", "states") for m in METHODS},
+    "properties/six.toml": {f"{k}/{m}-s0" for k in ("verify", "states") for m in METHODS},
+    "robots/mini_base/robot.toml": {f"{k}/{m}-s0" for k in ("train", "evaluate", "verify", "states") for m in METHODS},
+    "study.toml": {f"evaluate/{m}-s0" for m in METHODS},
+}
+"""What each edit reruns, besides the report: the steps that read the file, and those after them."""
+
+
+@pytest.mark.parametrize("edit", list(EDITS))
+def test_an_edit_of_one_file_reruns_exactly_what_reads_it(finished, edit, capsys, tmp_path):
     home, profile, out = finished
     # Plans only, on a copy of the finished folder's records: nothing runs.
     work = tmp_path / "records"
     shutil.copytree(out / "steps", work / "steps")
     shutil.copy(out / "manifest.json", work / "manifest.json")
     study = tmp_path / "study"
-    shutil.copytree(home, study, ignore=shutil.ignore_patterns("out"))
+    shutil.copytree(home, study, ignore=shutil.ignore_patterns("results"))
     new = study / "study.toml"
     assert _runs(_plan(new, work, capsys)) == set(), "the same files in another folder reran steps"
-    # A comment or the file's layout is not its content.
-    room = study / "rooms" / "envTest1.toml"
-    room.write_text("# my copy of the first unseen room\n" + room.read_text())
-    assert _runs(_plan(new, work, capsys)) == set()
-    _edit(room, "height = 5.0\n", "height = 4.0\n")
-    tests = {f"{k}/{m}-s0" for k in ("evaluate", "states") for m in ("e2e", "tol", "ft")}
-    assert _runs(_plan(new, work, capsys)) == tests | {"report"}
-    room.write_text((home / "rooms" / "envTest1.toml").read_text())
-    _edit(study / "properties" / "theta.toml", "threshold = 0.25", "threshold = 0.3")
-    assert _runs(_plan(new, work, capsys)) == {f"{k}/{m}-s0" for k in ("verify", "states") for m in ("e2e", "tol", "ft")
-                                               } | {"report"}
-    # A profile field reruns the steps that take it: more episodes, the evaluations.
-    _edit(new, "eval_episodes = 2", "eval_episodes = 3")
+    if edit.startswith("rooms/"):  # a comment or the file's layout is not its content
+        room = study / edit
+        room.write_text("# my copy\n" + room.read_text())
+        assert _runs(_plan(new, work, capsys)) == set()
+    _edit(study / edit, *EDITS[edit])
     plan = _plan(new, work, capsys)
-    assert {s for s in _runs(plan) if s.startswith("evaluate/")} == {f"evaluate/{m}-s0" for m in ("e2e", "tol", "ft")}
-    assert not {s for s in _runs(plan) if s.startswith("train/")}
-    assert plan["evaluate/e2e-s0"] == "run (configuration changed (episodes: 2 -> 3))"
+    assert _runs(plan) == RERUNS[edit] | {"report"}
+    if edit == "study.toml":
+        assert plan["evaluate/e2e-s0"] == "run (configuration changed (episodes: 2 -> 3))"
 
 
 # -- records made before input hashes ----------------------------------------------
@@ -313,11 +413,11 @@ def test_the_layout_names_every_file_the_steps_write(finished):
 
     out = ResultsDir(finished[2])
     assert parse_run_name(run_name("tol", 2)) == ("tol", 2) and parse_run_name(reference_run("ft")) == ("authors-ft", 0)
-    for run in ("e2e-s0", "tol-s0", "ft-s0"):
+    for run in (f"{m}-s0" for m in METHODS):
         for path in (out.eval_summary(run), out.episodes(run), out.verify(run), out.states(run), out.run(run).done):
             assert path.is_file(), path
     assert {p.relative_to(out.steps).as_posix() for p in out.records()} == {
-        f"{k}/{m}-s0.json" for k in ("train", "evaluate", "verify", "states") for m in ("e2e", "tol", "ft")
+        f"{k}/{m}-s0.json" for k in ("train", "evaluate", "verify", "states") for m in METHODS
     } | {"report.json"}
     assert out.manifest.is_file() and out.report.is_file() and out.table("claims.json").is_file()
 
