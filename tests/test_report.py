@@ -227,3 +227,15 @@ def test_summarize_takes_the_folders_it_is_given_and_refuses_one_that_is_not_a_r
     capsys.readouterr()
     assert main(["summarize", "--results", str(tmp_path), str(tmp_path / "tables")]) == 2
     assert "not a results folder of artifact reproduce-all" in capsys.readouterr().err
+
+
+def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
+    """One CPU design under one pin: the same bits on a rerun there; anything else: a statistical verdict only."""
+    from safenav_artifact.report.markdown import _made_on
+
+    records = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper" / "steps").rglob("*.json")]
+    one = _made_on(records)
+    assert "AMD EPYC, numerics pin `x86-64-avx2-compatible-1` (37 steps)" in one and "same bits" in one
+    old = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper-normalised" / "steps").rglob("*.json")]
+    mixed = _made_on(records[:3] + old[:2])
+    assert "a CPU it does not record, no numerics pin (2 steps)" in mixed and "only statistically" in mixed

@@ -165,6 +165,7 @@ def _header(r: Report) -> list[str]:
     if profile.get("preset", "paper") != "paper":
         lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
                   "Presets; docs/fidelity.md).", ""]
+    lines += [_made_on(r.res.records), ""]
     if profile.get("robot") is not None:
         robot = r.res.robot
         lines += [f"**Robot**: `{robot.name}` ({robot.description or 'the profile names it'}): a "
@@ -176,6 +177,23 @@ def _header(r: Report) -> list[str]:
                   "run. It checks that the pipeline works end to end; its verdicts say nothing about the paper's "
                   "claims. See results/paper/ for the full-scale run.", ""]
     return lines
+
+
+def _made_on(records: list[dict[str, Any]]) -> str:
+    """Which CPUs and numerics pins made the folder's steps (from their records), and what that means for a rerun."""
+    made: dict[str, int] = {}
+    for rec in records:
+        machine = rec.get("machine") or {}
+        cpu = (machine.get("cpu") or {}).get("model")
+        pin = (machine.get("numerics") or {}).get("pin")
+        key = f"{cpu or 'a CPU it does not record'}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}"
+        made[key] = made.get(key, 0) + 1
+    parts = "; ".join(f"{k} ({n} step{'s' if n != 1 else ''})" for k, n in made.items())
+    if len(made) == 1 and "no numerics pin" not in parts and "does not record" not in parts:
+        return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
+                "elsewhere `artifact compare` gives a statistical verdict (README, Numerics).")
+    return (f"**Made on**: {parts}. Not every step is known to come from one CPU design under one numerics "
+            "pin, so a rerun can reproduce it only statistically (`artifact compare`; README, Numerics).")
 
 
 def _claims(r: Report) -> list[str]:
