@@ -2,6 +2,7 @@
 path figures whose episodes are the same for every method, colours from one palette."""
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -106,5 +107,10 @@ def test_the_summary_shows_e2e_and_tol_crashes_of_the_folder_with_most_seeds(tmp
         assert row["rooms"]["envTest1"]["collisions"] == want
     lines = crash_section(tmp_path, [quick])
     assert "![crash maps](summary_crashes.png)" in lines and (tmp_path / "summary_crashes.png").stat().st_size > 50_000
-    # results/paper-normalised's evaluations were written before final poses were recorded.
-    assert crash_section(tmp_path / "none", [ROOT / "results" / "paper-normalised"]) == []
+    # A folder one of whose evaluations was written before final poses were recorded.
+    old = tmp_path / "old"
+    shutil.copytree(quick, old, ignore=shutil.ignore_patterns("figures", "videos"))
+    assert crash_section(tmp_path / "copy", [old]) != []  # the copy itself has them
+    path = old / "eval" / "tol-s1" / "episodes.parquet"
+    pq.write_table(pq.read_table(path).drop_columns(list(FINAL_POSE)), path)
+    assert crash_section(tmp_path / "none", [old]) == []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -47,7 +48,10 @@ def test_the_summary_reads_finished_and_running_conditions(tmp_path):
     c2 = next(line for line in text.splitlines() if line.startswith("| C2:"))
     assert paper["C2"]["effect"] in c2 and f"**{paper['C2']['verdict']}**" in c2 and "in progress" in c2
     c0 = next(line for line in text.splitlines() if line.startswith("| C0:"))
-    assert "0.29M" in c0 and "E2E only, 1 of 3 seeds" in c0  # the committed paper run's seed 0 passes 80 % at 0.29M
+    # The committed paper run's seed 0: the first update whose rolling success reaches 80 %.
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    first = next(int(r["step"]) for r in rows if float(r["rolling_success"]) >= 0.8)
+    assert f"{first / 1e6:.2f}M" in c0 and "E2E only, 1 of 3 seeds" in c0
     assert c0.count("|") == 5 and (tmp_path / "summary.png").exists()  # claim, paper, the two folders given
     # The plain-words section: each condition under its verdict, the unfinished ones as not yet measured.
     table1 = next(line for line in text.splitlines() if line.startswith("- Table 1's effect"))
