@@ -33,8 +33,10 @@ class CrashRow:
     """One row of the figure: one method of one folder."""
 
     label: str
-    folder: Path
+    res: FolderResults
     condition: Condition
+    crashes: dict[str, tuple]
+    """Per unseen room: crash_points' (final positions of the collisions, episodes, collisions)."""
 
 
 def _rows(folder: Path, authors: bool) -> list[CrashRow] | None:
@@ -51,10 +53,11 @@ def _rows(folder: Path, authors: bool) -> list[CrashRow] | None:
     rows = []
     for k in keys:
         cond = by_key[k]
-        if any(crash_points(res, cond, room) is None for room in res.unseen):
+        crashes = {room: crash_points(res, cond, room) for room in res.unseen}
+        if any(c is None for c in crashes.values()):
             return None
         seeds = "" if authors else f", {len(res.profile['train_seeds'])} training seeds"
-        rows.append(CrashRow(f"{cond.label}\n{profile['name']}{seeds}", folder, cond))
+        rows.append(CrashRow(f"{cond.label}\n{profile['name']}{seeds}", res, cond, crashes))
     return rows
 
 
@@ -63,7 +66,7 @@ def pick_rows(folders: list[Path]) -> list[CrashRow]:
     folders whose E2E and ToL runs have them, the one with the most training seeds (the first of those)."""
     reference = next((r for f in folders if (r := _rows(f, authors=True))), [])
     trained = [r for f in folders if (r := _rows(f, authors=False))]
-    best = max(trained, key=lambda r: len(_profile_of(r[0].folder)["train_seeds"]), default=[])
+    best = max(trained, key=lambda r: len(r[0].res.profile["train_seeds"]), default=[])
     return reference + best
 
 
@@ -87,22 +90,21 @@ def crash_figure(root: Path, folders: list[Path]) -> dict | None:
     rows = pick_rows(folders)
     if not rows:
         return None
-    rooms = _folder(rows[0].folder).unseen
+    rooms = rows[0].res.unseen
     fig, axes = plt.subplots(len(rows), len(rooms), figsize=(2.45 * len(rooms), 2.75 * len(rows)), squeeze=False)
     shown = []
     for i, row in enumerate(rows):
-        res = _folder(row.folder)
         counts = {}
         for j, room in enumerate(rooms):
-            pts, n, k = crash_points(res, row.condition, room)
+            pts, n, k = row.crashes.get(room) or crash_points(row.res, row.condition, room)
             ax = axes[i, j]
-            _room_axes(ax, res.room_spec(room), f"{room}: {k} of {n:,}")
+            _room_axes(ax, row.res.room_spec(room), f"{room}: {k} of {n:,}")
             ax.scatter(pts[:, 0], pts[:, 1], s=5, color=row.condition.color, alpha=0.55, lw=0, zorder=3)
             counts[room] = {"collisions": k, "episodes": n}
             if j == 0:
                 ax.annotate(row.label, xy=(-0.42, 0.5), xycoords="axes fraction", rotation=90, ha="center",
                             va="center", fontsize=8.5)
-        shown.append({"label": row.label.replace("\n", " "), "folder": row.folder.name, "rooms": counts})
+        shown.append({"label": row.label.replace("\n", " "), "folder": row.res.out.name, "rooms": counts})
     fig.suptitle("Where E2E and ToL collide in the unseen rooms: one dot per collision episode, where it ended",
                  fontsize=10)
     fig.subplots_adjust(left=0.9 / fig.get_figwidth(), right=0.99, top=1 - 0.7 / fig.get_figheight(),
