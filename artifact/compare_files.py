@@ -143,7 +143,7 @@ def kind_of(rel: Path) -> str | None:
             return "weights"
         if name in ("metrics.csv", "config.json", "done.json", "best.json"):
             return "training"
-    if top == "eval" and len(parts) == 3:
+    if (top == "eval" or top.startswith("eval-")) and len(parts) == 3:  # eval-<model>/: further checkpoints
         return "episodes" if name.endswith(".parquet") else "evaluation" if name.startswith("summary.") else None
     if top == "verify" and name.endswith(".json"):
         return "verification"

@@ -7,6 +7,7 @@
     <out>/eval/<run>/summary.json        the run's evaluation: summary rows per room ...
     <out>/eval/<run>/summary.csv         ... the same as a table
     <out>/eval/<run>/episodes.parquet    ... and one row per episode
+    <out>/eval-<model>/<run>/            the same for a further checkpoint of the run (profile also_evaluate)
     <out>/verify/<run>.json              box estimates and certified brackets per model and property
     <out>/verify/<run>-states.json       rates over realizable states and certificates
     <out>/verify/<run>-readings.json     the other readings of the properties (the authors' networks)
@@ -81,14 +82,15 @@ class ResultsDir:
     def run(self, name: str) -> RunDir:
         return RunDir(self.path / "runs" / name)
 
-    def eval_dir(self, run: str) -> Path:
-        return self.path / "eval" / run
+    def eval_dir(self, run: str, model: str | None = None) -> Path:
+        """The run's evaluation; `model`: of that further checkpoint (None: of the profile's eval_model)."""
+        return self.path / ("eval" if model is None else f"eval-{model}") / run
 
-    def eval_summary(self, run: str) -> Path:
-        return self.eval_dir(run) / "summary.json"
+    def eval_summary(self, run: str, model: str | None = None) -> Path:
+        return self.eval_dir(run, model) / "summary.json"
 
-    def episodes(self, run: str) -> Path:
-        return self.eval_dir(run) / "episodes.parquet"
+    def episodes(self, run: str, model: str | None = None) -> Path:
+        return self.eval_dir(run, model) / "episodes.parquet"
 
     def verify(self, run: str) -> Path:
         return self.path / "verify" / f"{run}.json"

@@ -11,7 +11,7 @@ that the pipeline stores in the step's record.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ def build_steps(profile: Profile) -> list[Step]:
     fields at their defaults left out (safenav_recipes.records), so the committed records keep their keys; the
     files behind the names are each step's inputs."""
     files = _Files(profile)
+    prefixes = _shared_prefixes(profile, files) if profile.shared_prefixes else {}
     steps: list[Step] = []
     for method in profile.methods:
         curriculum = profile.curriculum(method)
@@ -42,12 +43,24 @@ def build_steps(profile: Profile) -> list[Step]:
                 "method": method, "seed": seed, "profile": profile.train_profile, "preset": profile.preset,
                 "learner": profile.learner, "curriculum": None if curriculum == method else curriculum,
                 "robot": profile.robot}, "train")
-            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, kind="remote",
+            deps: tuple[str, ...] = ()
+            if method in prefixes:
+                source, stages = prefixes[method]
+                train["prefix"] = {"run": run_name(source, seed), "stages": stages}
+                deps = (f"train/{run_name(source, seed)}",)
+            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, deps=deps, kind="remote",
                               inputs=files.training(curriculum)))
             steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", without_defaults({
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
                 "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes, "robot": profile.robot,
             }, "evaluate"), deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
+            for model in profile.also_evaluate:
+                steps.append(Step(f"evaluate-{model}/{name}", "safenav_artifact.steps:evaluate_alongside_step",
+                                  without_defaults({
+                                      "run": name, "model": model, "rooms": list(profile.eval_rooms),
+                                      "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
+                                      "robot": profile.robot}, "evaluate"),
+                                  deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", without_defaults({
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,
@@ -101,6 +114,30 @@ class _Files:
     def verification(self) -> tuple[tuple[str, str], ...]:
         """The property file."""
         return (self._of("properties", self.profile.properties or I.DEFAULT_PROPERTIES),)
+
+
+def _shared_prefixes(profile: Profile, files: _Files) -> dict[str, tuple[str, int]]:
+    """method -> (the earlier method whose run it starts from, the stages they share), for each method that
+    shares one or more leading stages with an earlier one (the longest such prefix; the first method on ties)."""
+    from safenav.preset import get_preset
+    from safenav_recipes.curriculum import load_curriculum
+    from safenav_recipes.learners import learner_overrides
+    from safenav_recipes.shared_prefix import shared_stages
+    from safenav_recipes.train_config import TrainConfig
+
+    cfg = replace(TrainConfig(), **learner_overrides(profile.learner))
+    n_hidden = len(get_preset(profile.preset).hidden_layers)
+    curricula = {m: load_curriculum(files._of("curriculum", profile.curriculum(m))[1], profile=profile.train_profile,
+                                    frames_per_batch=cfg.frames_per_batch, n_hidden=n_hidden)
+                 for m in profile.methods}
+    out = {}
+    for i, method in enumerate(profile.methods):
+        shared = [(shared_stages(curricula[m], curricula[method], cfg), -j, m)
+                  for j, m in enumerate(profile.methods[:i])]
+        best = max(shared, default=(0, 0, None))
+        if best[0] > 0:
+            out[method] = (best[2], best[0])
+    return out
 
 
 def _states_step(profile: Profile, files: _Files, run: str, which: dict[str, Any], deps: tuple[str, ...],
@@ -167,9 +204,17 @@ def train_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None 
                                  n_hidden=len(get_preset(cfg.preset).hidden_layers))
     wanted = config_hash(cfg, curriculum)
     run.discard_if_stale(wanted)  # a run of an older configuration: this pipeline's own cache, stale
+    prefix = config.get("prefix")
+    if prefix is not None and not run.last.exists():
+        from safenav_recipes.shared_prefix import start_from_prefix
+
+        run_info = {**asdict(cfg), "config_hash": wanted, "curriculum": curriculum.as_dict()}
+        with run.lock():
+            start_from_prefix(ResultsDir(out).run(prefix["run"]), run, prefix["stages"], run_info, curriculum)
     summary = train(cfg, resume=True, quiet=True, root=out, group=pipeline_group(out, config["method"]))
     return {"run_dir": str(run.path.relative_to(out)), "config_hash": wanted, "steps": summary.get("steps"),
-            "final": summary.get("final"), "wall_s": summary.get("wall_s")}
+            "final": summary.get("final"), "wall_s": summary.get("wall_s"),
+            **({} if prefix is None else {"prefix": prefix})}
 
 
 def _model_paths(out: Path, config: dict[str, Any], k: int) -> list[Path | str]:
@@ -190,6 +235,28 @@ def _rooms(config: dict[str, Any], inputs: dict[str, str] | None) -> list[str]:
 
 
 def evaluate_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None) -> dict[str, Any]:
+    """The run's eval_model in the test rooms: eval/<run>/."""
+    return _evaluate(config, out, inputs, ResultsDir(out).eval_dir(config["run"]))
+
+
+def evaluate_alongside_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | None = None
+                            ) -> dict[str, Any]:
+    """A further checkpoint of the run (profile also_evaluate) in the same rooms and episodes: eval-<model>/<run>/.
+
+    A checkpoint the run never saved (the authors' rule saves only once its threshold is met) is written as
+    a summary without rows that says so, so the report can tell "none saved" from "not evaluated"."""
+    from safenav_recipes.atomic import write_json
+
+    layout = ResultsDir(out)
+    target = layout.eval_dir(config["run"], config["model"])
+    ckpt = _model_paths(out, config, 1)[0]
+    if isinstance(ckpt, Path) and not ckpt.exists():
+        write_json(target / "summary.json", {"model": config["model"], "saved": False, "summary": []})
+        return {"saved": False, "files": {"summary": layout.relative(target / "summary.json")}}
+    return {"saved": True, **_evaluate(config, out, inputs, target)}
+
+
+def _evaluate(config: dict[str, Any], out: Path, inputs: dict[str, str] | None, target: Path) -> dict[str, Any]:
     from safenav_recipes.evaluation import EvalConfig, evaluate, relabel, write_results
 
     layout = ResultsDir(out)
@@ -201,11 +268,12 @@ def evaluate_step(config: dict[str, Any], out: Path, inputs: dict[str, str] | No
     # Checkpoints named relative to the results folder: the files hold no path of this machine.
     names = {str(ckpt): layout.relative(ckpt)} if isinstance(ckpt, Path) else {}  # "authors:tol" stays
     result = _named_rooms(relabel(evaluate([str(ckpt)], cfg), names), dict(zip(rooms, config["rooms"], strict=True)))
-    written = write_results(result, layout.eval_dir(config["run"]))
+    written = write_results(result, target)
     method, seed = parse_run_name(config["run"])
     metrics = {f"{row['room']}/{k}": row[k] for row in result.summary
                for k in ("success_rate", "collision_rate", "timeout_rate", "deviation_mean")}
-    log_step_summary(out, "evaluate", method, seed, config, metrics, group=pipeline_group(out, method))
+    job = "evaluate" if target == layout.eval_dir(config["run"]) else f"evaluate-{config['model']}"
+    log_step_summary(out, job, method, seed, config, metrics, group=pipeline_group(out, method))
     return {"files": {k: layout.relative(v) for k, v in written.items()}}
 
 

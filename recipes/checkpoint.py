@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+from collections import OrderedDict
 from pathlib import Path
 from pickle import UnpicklingError  # the error class only: nothing here unpickles
 from typing import Any
@@ -84,7 +85,8 @@ def save_checkpoint(path: str | Path, *, actor: nn.Module | dict, critic: nn.Mod
             raise ValueError(f"checkpoint meta needs {key!r}")
 
     def weights(net):
-        return net.state_dict() if isinstance(net, nn.Module) else dict(net)
+        # A state dict read back from a checkpoint (an OrderedDict) is written as it was read.
+        return net.state_dict() if isinstance(net, nn.Module) else net if isinstance(net, OrderedDict) else dict(net)
 
     payload = {"format": CHECKPOINT_FORMAT, "meta": dict(meta), "actor": weights(actor),
                "critic": None if critic is None else weights(critic), **extra}

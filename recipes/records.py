@@ -54,6 +54,8 @@ FIELDS: tuple[AddedField, ...] = (
     AddedField("engine", "torchrl", ("run",), 2),
     AddedField("rule_success_e2e", None, ("run",), 2),
     AddedField("rule_success_curriculum", None, ("run",), 2),
+    AddedField("also_evaluate", (), ("profile",), 2),
+    AddedField("shared_prefixes", False, ("profile",), 2),
 )
 
 

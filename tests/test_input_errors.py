@@ -23,6 +23,7 @@ INPUT_ERRORS = {
     "safenav_recipes.checkpoint.CheckpointError",
     "safenav_recipes.authors.AuthorsNetError",
     "safenav_recipes.curriculum.CurriculumError",
+    "safenav_recipes.shared_prefix.PrefixError",
     "safenav_recipes.run_lock.OutFolderError",
     "safenav_recipes.run_lock.FolderBusy",
     "safenav_recipes.train_config.ConfigError",

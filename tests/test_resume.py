@@ -54,7 +54,8 @@ def assert_same_run(ref: Path, run: Path) -> None:
             assert a.read_bytes() == b.read_bytes(), name
         else:  # same content bit for bit; the pickle's memo may share strings differently after a resume
             ca, cb = load_checkpoint(a), load_checkpoint(b)
-            ca["config"].pop("out"), cb["config"].pop("out")  # the run folders differ, by design
+            for c in (ca, cb):  # the run folders differ, by design (the rule's file names none)
+                c.get("config", {}).pop("out", None)
             assert first_difference(ca, cb) is None, f"{name}: {first_difference(ca, cb)}"
 
 

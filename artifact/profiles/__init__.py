@@ -83,6 +83,13 @@ class Profile:
     """Also evaluate and verify the authors' released networks (authors:e2e, :tol, :ft; released preset only)."""
     learner: str = "artifact"
     """Named learner of the trainings (safenav_recipes.learners): "artifact" or "authors"."""
+    also_evaluate: tuple[str, ...] = ()
+    """Further checkpoints of every trained run evaluated beside `eval_model`, each in eval-<name>/ (e.g.
+    "authors-rule": the network the authors' checkpoint rule saved last; learners with the rule only). The
+    report sets the claims each gives beside eval_model's."""
+    shared_prefixes: bool = False
+    """Train the stages that a method's curriculum shares with an earlier method's once: the later run starts
+    from the earlier one's checkpoint at the end of the shared stages (exact: safenav_recipes.shared_prefix)."""
     curricula: tuple[tuple[str, str], ...] = ()
     """(method, curriculum) pairs where a method trains another curriculum than its own, e.g. ("tol", "tol-authors")."""
     robot: str | None = None
@@ -236,7 +243,9 @@ def _scalar_fields(r: _Reader, raw: dict[str, Any]) -> dict[str, Any]:
         "realizable_states": lambda k, v: _int(r, k, v, 1),
         "certify_states": lambda k, v: _int(r, k, v, 0),
         "reference_policies": lambda k, v: _bool(r, k, v),
+        "shared_prefixes": lambda k, v: _bool(r, k, v),
         "learner": lambda k, v: _choice(r, k, v, LEARNERS),
+        "also_evaluate": lambda k, v: () if v == [] else _list(r, k, v, lambda x: _name(r, k, x), "checkpoint names"),
     }
     return {k: checks[k](k, raw[k]) for k in checks if k in raw}
 
@@ -417,7 +426,25 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
     d["methods"], d["train_seeds"], d["eval_rooms"], d["eval_seeds"] = (
         tuple(d[k]) for k in ("methods", "train_seeds", "eval_rooms", "eval_seeds"))
     d["curricula"] = tuple(tuple(x) for x in d.get("curricula", ()))
+    d["also_evaluate"] = _also_evaluate(r, d)
     return Profile(**d)
+
+
+def _also_evaluate(r: _Reader, d: dict[str, Any]) -> tuple[str, ...]:
+    """The further checkpoints, checked against what the profile's runs save."""
+    from safenav_recipes.learners import learner_overrides
+    from safenav_recipes.run_dir import RULE_CHECKPOINT
+
+    names = tuple(d.get("also_evaluate", ()))
+    if d["eval_model"] in names:
+        raise r.fail("also_evaluate", f"{d['eval_model']!r} is the eval_model, evaluated already")
+    rule = learner_overrides(d.get("learner", "artifact")).get("rule_success_e2e") is not None
+    if RULE_CHECKPOINT in names and not rule:
+        raise r.fail("also_evaluate", f"{RULE_CHECKPOINT!r}: the learner {d.get('learner', 'artifact')!r} has no "
+                                      "checkpoint rule (the authors' learner has)")
+    if "best" in names:
+        raise r.fail("also_evaluate", "'best' is a set of checkpoints, not one; name a checkpoint file's stem")
+    return names
 
 
 def _uses(d: dict[str, Any], kind: str, name: str) -> bool:

@@ -161,7 +161,8 @@ def collision_samples(res: FolderResults, method: str) -> Samples:
         decide = lambda iv: within(iv[0][0], iv[0][1], -m, m)  # noqa: E731
     label = (f"E2E - {method_name(method)} (pp)",)
     if len(res.profile["train_seeds"]) < 2:
-        e2e, other = (np.concatenate([episode_collisions(res.out, run, res.unseen) for run in res.runs(x)])
+        e2e, other = (np.concatenate([episode_collisions(res.out, run, res.unseen, res.checkpoint)
+                                      for run in res.runs(x)])
                       for x in ("e2e", method))
         return Samples({"episodes": 100 * (e2e - other)}, ({"episodes": 1.0},), decide, over="episodes", labels=label)
     return Samples({"e2e": 100 * res.unseen_mean("collision_rate", "e2e"),

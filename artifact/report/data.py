@@ -46,6 +46,8 @@ class FolderResults:
     """The authors' released networks, by method, where the folder holds them: {"evals", "verify"}."""
     stage_rooms: dict[str, list[str]] = field(default_factory=dict)
     """Per method, the room of each curriculum stage (from its runs' config.json)."""
+    checkpoint: str | None = None
+    """Which checkpoint `evals` are of: None = the profile's eval_model (eval/), else a further one (eval-<name>/)."""
 
     @property
     def methods(self) -> list[str]:
@@ -174,9 +176,10 @@ def read_metrics(path: Path) -> dict[str, np.ndarray]:
             for key in CURVE_KEYS}
 
 
-def episode_collisions(out: Path, run: str, rooms: list[str]) -> np.ndarray:
-    """eval/<run>/episodes.parquet as 0/1 collisions, ordered by (room, seed, episode) so that runs line up."""
-    t = pq.read_table(ResultsDir(out).episodes(run),
+def episode_collisions(out: Path, run: str, rooms: list[str], checkpoint: str | None = None) -> np.ndarray:
+    """eval/<run>/episodes.parquet (eval-<checkpoint>/ for a further checkpoint) as 0/1 collisions, ordered by
+    (room, seed, episode) so that runs line up."""
+    t = pq.read_table(ResultsDir(out).episodes(run, checkpoint),
                       columns=["room", "seed", "episode", "outcome"]).to_pylist()
     rows = sorted((r for r in t if r["room"] in rooms), key=lambda r: (rooms.index(r["room"]), r["seed"], r["episode"]))
     return np.array([r["outcome"] == "collision" for r in rows], float)

@@ -14,6 +14,7 @@ from safenav_recipes.atomic import write_json, write_text
 
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
 from . import claims as claim_rules
+from .alongside import alongside_lines, compare_checkpoints
 from .data import FolderResults, load_folder
 from .figures import behaviour_sections, testing_figure, training_figure
 from .lottery import lottery_lines, seed_lottery
@@ -50,6 +51,8 @@ class Report:
     readings: dict[str, Any] | None
     lottery: dict[str, Any]
     observations: list[str] = field(default_factory=list)
+    alongside: dict[str, Any] = field(default_factory=dict)
+    """Further checkpoints (profile also_evaluate): their runs and the evaluation claims measured with them."""
 
     @property
     def out(self) -> Path:
@@ -72,9 +75,11 @@ def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     missing = claim_rules.not_measured(res.methods)
     reference = measure_reference_claims(res.out, res.unseen, list(res.reference)) if res.reference else []
     lottery = seed_lottery(res)
+    alongside = compare_checkpoints(res, claims)
     write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims),
-                                                   "not_measured": missing, "interval": METHOD_SENTENCE})
-    report = Report(res, t1, t2, claims, missing, reference, readings, lottery)
+                                                   "not_measured": missing, "interval": METHOD_SENTENCE,
+                                                   **({"alongside": _finite(alongside)} if alongside else {})})
+    report = Report(res, t1, t2, claims, missing, reference, readings, lottery, alongside=alongside)
     report.observations = _observations(res, t2)
     write_text(res.out / "REPORT.md", "\n".join(line for section in SECTIONS for line in section(report)))
     listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
@@ -267,6 +272,10 @@ def _lottery(r: Report) -> list[str]:
     return lottery_lines(r.lottery, r.out)
 
 
+def _alongside(r: Report) -> list[str]:
+    return alongside_lines(r.alongside, r.profile.get("eval_model", "best"))
+
+
 FIGURES = [
     ("training", "Training: rolling success in the room of each stage, median over seeds, band = min..max."),
     ("testing", ""),
@@ -304,7 +313,7 @@ def _footer(r: Report) -> list[str]:
             "docs/fidelity.md.", ""]
 
 
-SECTIONS = [_header, _claims, _tables, _lottery, _figures, _observations_section, _wall_time, _footer]
+SECTIONS = [_header, _claims, _alongside, _tables, _lottery, _figures, _observations_section, _wall_time, _footer]
 """REPORT.md, section by section; a new section is one more function here."""
 
 
