@@ -127,6 +127,13 @@ def test_the_report_sets_the_other_checkpoints_verdicts_beside_its_own(tmp_path)
     assert (c2["id"], c2["value"], c2["verdict"], c2["moved"]) == ("C2", pytest.approx(100.0), "confirmed",
                                                                   own["C2"]["verdict"] != "confirmed")
     assert f"moves C2 from {own['C2']['verdict']} to confirmed" in (out / "REPORT.md").read_text()
+    from safenav_artifact.report import write_summary
+
+    write_summary(tmp_path, [out])
+    summary = (tmp_path / "SUMMARY.md").read_text()
+    assert "## Which checkpoint is tested" in summary
+    assert f"| `quick` | `last` | C2: {own['C2']['effect']} **{own['C2']['verdict']}** | E2E - ToL = 100.0 pp " \
+           "**confirmed** | yes |" in summary
 
     # A run that saved no such network: its row says so, and the claims are not measured with that checkpoint.
     (out / "eval-last" / "ft-s1" / "summary.json").write_text(json.dumps({"model": "last", "saved": False,

@@ -135,3 +135,28 @@ def alongside_lines(found: dict[str, dict[str, Any]], eval_model: str) -> list[s
                            f"{c['id']} from {c['eval_model_verdict']} to {c['verdict']}" for c in moved) + "."), ""]
     return lines
 
+
+
+def summary_lines(folders: list[tuple[str, dict[str, Any]]]) -> list[str]:
+    """SUMMARY.md's section: per folder (its short name, its claims.json) that evaluated further checkpoints,
+    the evaluation claims under the eval_model and under each further checkpoint."""
+    rows = []
+    for name, doc in folders:
+        own = {c["id"]: c for c in doc["claims"]}
+        for model, got in doc.get("alongside", {}).items():
+            if got["missing"]:
+                rows.append(f"| {name} | `{model}` | - | not measured: {', '.join(got['missing'])} saved no such "
+                            "network | |")
+                continue
+            for c in got["claims"]:
+                mine = own[c["id"]]
+                rows.append(f"| {name} | `{model}` | {c['id']}: {mine['effect']} **{mine['verdict']}** | "
+                            f"{c['effect']} **{c['verdict']}** | {'yes' if c['moved'] else 'no'} |")
+    if not rows:
+        return []
+    return ["## Which checkpoint is tested", "",
+            "The artifact tests each run's `best` network (the highest rolling success in the last stage). Where "
+            "a condition also evaluated another checkpoint of every run on the same episodes (for the authors' "
+            f"learner: {DESCRIPTIONS['authors-rule']}), the claims read from the evaluations, measured with each:", "",
+            "| condition | checkpoint | with `best` | with the other checkpoint | verdict moved |",
+            "|---|---|---|---|---|", *rows, ""]

@@ -26,6 +26,7 @@ from safenav_recipes.errors import InputError  # noqa: E402
 
 from ..layout import ResultsDir, run_name  # noqa: E402
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, method_name  # noqa: E402
+from .alongside import summary_lines as alongside_summary  # noqa: E402
 from .claims import (  # noqa: E402
     COLLISION_CLAIM,
     EQUIVALENCE_MARGIN,
@@ -227,6 +228,8 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
              "Each claim's effect with its 95 % interval, one row per condition; the paper's value dashed "
              "(hollow: a value without an interval).", "",
              *_lottery_section(root, conds),
+             *alongside_summary([(c.short, json.loads((c.folder / "tables" / c.claims_file).read_text()))
+                                 for c in conds if c.finished and not c.reference]),
              *crash_section(root, list(dict.fromkeys(c.folder for c in conds)))]
     write_text(root / "SUMMARY.md", "\n".join(lines))
     _figure(root, conds, found)
