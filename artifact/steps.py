@@ -61,6 +61,8 @@ def build_steps(profile: Profile) -> list[Step]:
                                       "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
                                       "robot": profile.robot}, "evaluate"),
                                   deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
+            if seed not in profile.verified_seeds:
+                continue
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", without_defaults({
                 "run": name, "models": profile.verify_models, "half_width": profile.verify_half_width,
                 "confidence": profile.verify_confidence, "bracket_boxes": profile.bracket_boxes,

@@ -56,6 +56,7 @@ FIELDS: tuple[AddedField, ...] = (
     AddedField("rule_success_curriculum", None, ("run",), 2),
     AddedField("also_evaluate", (), ("profile",), 2),
     AddedField("shared_prefixes", False, ("profile",), 2),
+    AddedField("verify_seeds", None, ("profile",), 2),
 )
 
 

@@ -243,3 +243,39 @@ def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
     old = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper-normalised" / "steps").rglob("*.json")]
     mixed = _made_on(records[:3] + old[:2])
     assert "a CPU it does not record, no numerics pin (2 steps)" in mixed and "only statistically" in mixed
+
+
+def test_a_profile_may_verify_some_of_its_seeds_and_the_report_says_which(tmp_path):
+    """verify_seeds: the plan verifies only those runs, and the report's Table 2, C4 and C5 read only them
+    (a copy of results/quick whose third seed's verification files are gone)."""
+    from safenav_artifact.profiles import ProfileError, load_profile
+    from safenav_artifact.report import write_report
+    from safenav_artifact.steps import build_steps
+
+    path = tmp_path / "p.toml"
+    path.write_text('base = "paper"\ntrain_seeds = [0, 1, 2, 3]\nverify_seeds = [0, 2]\n')
+    ids = {s.id for s in build_steps(load_profile(path))}
+    assert {f"verify/tol-s{s}" for s in range(4)} & ids == {"verify/tol-s0", "verify/tol-s2"}
+    assert "states/ft-s3" not in ids and "evaluate/ft-s3" in ids
+    path.write_text('base = "paper"\nverify_seeds = [0, 4]\n')
+    with pytest.raises(ProfileError, match=r"verify_seeds.*seed 4 is not one of the train_seeds \[0, 1, 2\]"):
+        load_profile(path)
+
+    out = tmp_path / "quick"
+    shutil.copytree(ROOT / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt", "*.png", "*.pdf"))
+    manifest = json.loads((out / "manifest.json").read_text())
+    profile = {**manifest["profile"], "verify_seeds": [0, 1]}
+    for m in profile["methods"]:
+        for suffix in ("", "-states"):
+            (out / "verify" / f"{m}-s2{suffix}.json").unlink()
+    write_report(out, profile)
+    report = (out / "REPORT.md").read_text()
+    assert "Verified: the runs of training seeds 0, 1 of 0, 1, 2 (Table 2, C4 and C5)" in report
+    claims = {c["id"]: c for c in json.loads((out / "tables" / "claims.json").read_text())["claims"]}
+
+    def rate(m: str) -> float:  # per-run mean violation rate (%), averaged over the verified runs
+        return float(np.mean([100 * np.mean([r["estimate"] for r in json.loads(
+            (out / "verify" / f"{m}-s{s}.json").read_text())["rows"]]) for s in (0, 1)]))
+
+    assert claims["C4"]["value"] == pytest.approx([rate("ft") - rate("tol"), rate("e2e") - rate("ft")])
+    assert "C2" in claims, "the evaluation claims still read every seed"

@@ -87,6 +87,9 @@ class Profile:
     """Further checkpoints of every trained run evaluated beside `eval_model`, each in eval-<name>/ (e.g.
     "authors-rule": the network the authors' checkpoint rule saved last; learners with the rule only). The
     report sets the claims each gives beside eval_model's."""
+    verify_seeds: tuple[int, ...] | None = None
+    """The training seeds whose runs are verified (box estimates and realizable states: Table 2, C4, C5), a
+    subset of train_seeds; None = every training seed. Evaluation always covers every seed."""
     shared_prefixes: bool = False
     """Train the stages that a method's curriculum shares with an earlier method's once: the later run starts
     from the earlier one's checkpoint at the end of the shared stages (exact: safenav_recipes.shared_prefix)."""
@@ -101,6 +104,11 @@ class Profile:
     files: tuple[tuple[str, str, str], ...] = field(default=(), compare=False, metadata={"record": False})
     """(kind, name, path) of the study's own files: kind "curriculum", "room", "robot" or "properties". The
     records name them; their content is part of the step keys; their paths are not recorded."""
+
+    @property
+    def verified_seeds(self) -> tuple[int, ...]:
+        """The training seeds whose runs are verified."""
+        return self.train_seeds if self.verify_seeds is None else self.verify_seeds
 
     def curriculum(self, method: str) -> str:
         """The curriculum a method trains in this profile (its own unless `curricula` says otherwise)."""
@@ -244,6 +252,7 @@ def _scalar_fields(r: _Reader, raw: dict[str, Any]) -> dict[str, Any]:
         "certify_states": lambda k, v: _int(r, k, v, 0),
         "reference_policies": lambda k, v: _bool(r, k, v),
         "shared_prefixes": lambda k, v: _bool(r, k, v),
+        "verify_seeds": lambda k, v: _seeds(r, k, v),
         "learner": lambda k, v: _choice(r, k, v, LEARNERS),
         "also_evaluate": lambda k, v: () if v == [] else _list(r, k, v, lambda x: _name(r, k, x), "checkpoint names"),
     }
@@ -427,6 +436,11 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
         tuple(d[k]) for k in ("methods", "train_seeds", "eval_rooms", "eval_seeds"))
     d["curricula"] = tuple(tuple(x) for x in d.get("curricula", ()))
     d["also_evaluate"] = _also_evaluate(r, d)
+    if d.get("verify_seeds") is not None:
+        d["verify_seeds"] = tuple(d["verify_seeds"])
+        outside = [s for s in d["verify_seeds"] if s not in d["train_seeds"]]
+        if outside:
+            raise r.fail("verify_seeds", f"seed {outside[0]} is not one of the train_seeds {list(d['train_seeds'])}")
     return Profile(**d)
 
 

@@ -175,11 +175,12 @@ def order_samples(res: FolderResults, over: str) -> Samples | None:
     the mean over the properties and the best models; None where the files hold no realizable rates."""
     def rate(m: str) -> np.ndarray:
         if over == "estimate":
-            return np.array([100 * np.mean([r["estimate"] for r in res.verify[run]]) for run in res.runs(m)])
-        return np.array([100 * np.mean([r["realizable"]["rate"] for r in res.verify[run]]) for run in res.runs(m)])
+            return np.array([100 * np.mean([r["estimate"] for r in res.verify[run]]) for run in res.verified_runs(m)])
+        return np.array([100 * np.mean([r["realizable"]["rate"] for r in res.verify[run]])
+                         for run in res.verified_runs(m)])
 
     if over == "realizable":
-        rows = [r for m in ORDER for run in res.runs(m) for r in res.verify[run]]
+        rows = [r for m in ORDER for run in res.verified_runs(m) for r in res.verify[run]]
         if not rows or not all(r.get("realizable") and r["realizable"].get("rate") is not None for r in rows):
             return None
     gaps = paper_order_gaps()
@@ -236,7 +237,8 @@ def measure_claims(res: FolderResults, settle: bool = True, samples: dict[str, S
         if cid in samples:
             claims.append(_order_claim(samples[cid], "estimate" if cid == "C4" else "realizable"))
     n = len(res.profile["train_seeds"])
-    return [finalise(c, n, samples.get(c["id"]), settle) for c in claims]
+    n_verified = len(res.verified_runs(res.methods[0])) if res.methods else n
+    return [finalise(c, n_verified if c["id"] in ("C4", "C5") else n, samples.get(c["id"]), settle) for c in claims]
 
 
 def finalise(claim: dict[str, Any], n_seeds: int, samples: Samples | None = None, settle: bool = True

@@ -82,10 +82,14 @@ class FolderResults:
     def properties(self) -> list[str]:
         """The verified properties, in the order of the verification files (every run verified against each)."""
         return verified_properties({run: rows for run, rows in self.verify.items()
-                                    if any(run in self.runs(m) for m in self.methods)}, self.out)
+                                    if any(run in self.verified_runs(m) for m in self.methods)}, self.out)
 
     def runs(self, method: str) -> list[str]:
         return [run_name(method, s) for s in self.profile["train_seeds"]]
+
+    def verified_runs(self, method: str) -> list[str]:
+        """The runs of `method` that were verified (profile verify_seeds; default every training seed)."""
+        return [run_name(method, s) for s in verified_seeds(self.profile)]
 
     def per_seed(self, key: str, method: str, room: str) -> np.ndarray:
         """One evaluation number per training seed, e.g. key="collision_rate"."""
@@ -107,11 +111,18 @@ def load_folder(out: Path, profile: dict[str, Any]) -> FolderResults:
         out=out, profile=profile,
         curves={run: read_metrics(layout.run(run).metrics) for run in runs},
         evals={run: read_eval_summary(out, run) for run in runs},
-        verify={run: _verify_rows(out, run) for run in runs},
+        verify={run_name(m, s): _verify_rows(out, run_name(m, s)) for m in profile["methods"]
+                for s in verified_seeds(profile)},
         records=[json.loads(p.read_text()) for p in layout.records()],
         reference=_reference(out),
         stage_rooms=read_stage_rooms(out, profile),
     )
+
+
+def verified_seeds(profile: dict[str, Any]) -> list[int]:
+    """The training seeds whose runs a folder's profile verified (all of them unless it names verify_seeds)."""
+    seeds = profile.get("verify_seeds")
+    return list(profile["train_seeds"] if seeds is None else seeds)
 
 
 def read_stage_rooms(out: Path, profile: dict[str, Any]) -> dict[str, list[str]]:

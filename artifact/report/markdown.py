@@ -247,6 +247,7 @@ def _tables(r: Report) -> list[str]:
     return ["## Table 1: collision-rate gain over E2E (pp)", "",
             (out / "tables" / "table1_collision_gain.md").read_text(), "",
             "## Table 2: violation rate (%)", "",
+            *_verified_line(profile),
             (out / "tables" / "table2_violation_rate.md").read_text(), "",
             "The box estimate samples the property's input box uniformly: a Clopper-Pearson interval of "
             f"half-width {100 * profile['verify_half_width']:.2f} % at {100 * profile['verify_confidence']:.0f} % "
@@ -260,6 +261,16 @@ def _tables(r: Report) -> list[str]:
             f"{profile.get('certify_states', 1_000)} of them (CROWN on each state's L-infinity ball; "
             "docs/verification.md).", "",
             *(_readings_section(out, r.readings, r.res.properties) if r.readings else [])]
+
+
+def _verified_line(profile: dict[str, Any]) -> list[str]:
+    """Which runs Table 2, C4 and C5 cover, where the profile verifies only some training seeds."""
+    seeds = profile.get("verify_seeds")
+    if seeds is None:
+        return []
+    return [f"Verified: the runs of training seeds {', '.join(map(str, seeds))} of "
+            f"{', '.join(map(str, profile['train_seeds']))} (Table 2, C4 and C5); the evaluations cover every seed.",
+            ""]
 
 
 def _obs_size(profile: dict[str, Any]) -> int:

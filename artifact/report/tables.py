@@ -114,7 +114,7 @@ def table2(res: FolderResults) -> dict[str, dict[str, Any]]:
     for m in res.methods:
         t2[m] = {}
         for p in props:
-            rows = [r for run in res.runs(m) for r in res.verify[run] if r["property"] == p]
+            rows = [r for run in res.verified_runs(m) for r in res.verify[run] if r["property"] == p]
             est = 100 * np.array([r["estimate"] for r in rows])
             t2[m][p] = {"mean": float(est.mean()), "std": float(est.std(ddof=1)) if len(est) > 1 else 0.0,
                         "n": len(est), **_realizable_cell(rows)}
