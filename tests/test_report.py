@@ -239,7 +239,7 @@ def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
 
     records = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper" / "steps").rglob("*.json")]
     one = _made_on(records)
-    assert "AMD EPYC, numerics pin `x86-64-avx2-compatible-1` (37 steps)" in one and "same bits" in one
+    assert f"AMD EPYC, numerics pin `x86-64-avx2-compatible-1` ({len(records)} steps)" in one and "same bits" in one
     old = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper-normalised" / "steps").rglob("*.json")]
     mixed = _made_on(records[:3] + old[:2])
     assert "a CPU it does not record, no numerics pin (2 steps)" in mixed and "only statistically" in mixed
@@ -257,7 +257,7 @@ def test_a_profile_may_verify_some_of_its_seeds_and_the_report_says_which(tmp_pa
     ids = {s.id for s in build_steps(load_profile(path))}
     assert {f"verify/tol-s{s}" for s in range(4)} & ids == {"verify/tol-s0", "verify/tol-s2"}
     assert "states/ft-s3" not in ids and "evaluate/ft-s3" in ids
-    path.write_text('base = "paper"\nverify_seeds = [0, 4]\n')
+    path.write_text('base = "paper"\ntrain_seeds = [0, 1, 2]\nverify_seeds = [0, 4]\n')
     with pytest.raises(ProfileError, match=r"verify_seeds.*seed 4 is not one of the train_seeds \[0, 1, 2\]"):
         load_profile(path)
 
