@@ -82,12 +82,13 @@ def test_two_jobs_run_in_parallel_processes(tmp_path):
 def test_the_paper_graph_has_every_run_evaluated_and_verified():
     ids = [s.id for s in build_steps(PAPER)]
     for m in ("e2e", "tol", "ft"):
-        for seed in (0, 1, 2):
-            for kind in ("train", "evaluate", "verify"):
+        for seed in PAPER.train_seeds:
+            for kind in ("train", "evaluate", "verify", "states"):
                 assert f"{kind}/{m}-s{seed}" in ids
-    assert ids[-1] == "report"
-    # The quick profile is the same graph at a smaller scale.
-    assert [s.id for s in build_steps(QUICK)] == ids
+    assert ids[-1] == "report" and len(ids) == 3 * len(PAPER.train_seeds) * 4 + 1
+    # The quick profile is the same graph at a smaller scale, over its own seeds.
+    quick = [s.id for s in build_steps(QUICK)]
+    assert quick == [i for i in ids if i == "report" or int(i.rsplit("-s", 1)[1]) in QUICK.train_seeds]
 
 
 def test_reproduce_all_refuses_bad_input(tmp_path, capsys):
