@@ -93,3 +93,23 @@ def test_the_pipeline_branches_ft_from_tol_where_the_profile_asks(tmp_path):
     assert steps["train/tol-s1"].deps == () and "prefix" not in steps["train/e2e-s0"].config
     plain = {s.id: s for s in build_steps(AUTHORS)}
     assert plain["train/ft-s0"].deps == () and "prefix" not in plain["train/ft-s0"].config
+
+
+def test_the_report_says_which_runs_started_from_a_shared_prefix(tmp_path):
+    """A copy of results/quick whose FT training records name ToL's prefix (as the pipeline writes them)."""
+    import shutil
+
+    from safenav_artifact.report import write_report
+
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "quick"
+    shutil.copytree(root / "results" / "quick", out, ignore=shutil.ignore_patterns("*.pt", "*.png", "*.pdf"))
+    profile = json.loads((out / "manifest.json").read_text())["profile"]
+    for s in profile["train_seeds"]:
+        path = out / "steps" / "train" / f"ft-s{s}.json"
+        record = json.loads(path.read_text())
+        record["config"]["prefix"] = {"run": f"tol-s{s}", "stages": 1}
+        path.write_text(json.dumps(record))
+    write_report(out, profile)
+    assert ("**Shared prefix**: each FT run starts from the ToL run of its seed at the end of its first stage "
+            "(baseEnv)") in (out / "REPORT.md").read_text()

@@ -171,6 +171,16 @@ def _header(r: Report) -> list[str]:
         lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
                   "Presets; docs/fidelity.md).", ""]
     lines += [_made_on(r.res.records), ""]
+    shared = sorted({(x["config"]["method"], x["config"]["prefix"]["run"].rsplit("-s", 1)[0],
+                      x["config"]["prefix"]["stages"]) for x in r.res.records
+                     if x["id"].startswith("train/") and "prefix" in x.get("config", {})})
+    for method, source, stages in shared:
+        rooms = ", ".join(r.res.stage_rooms.get(method, [])[:stages])
+        lines += [f"**Shared prefix**: each {method_name(method)} run starts from the {method_name(source)} run of "
+                  f"its seed at the end of {'its first stage' if stages == 1 else f'its first {stages} stages'} "
+                  f"({rooms}), which their curricula share; it is "
+                  f"the run trained from scratch, bit for bit (docs/fidelity.md, Shared prefixes). Its training "
+                  "step's time covers its own stages only.", ""]
     if profile.get("robot") is not None:
         robot = r.res.robot
         lines += [f"**Robot**: `{robot.name}` ({robot.description or 'the profile names it'}): a "
