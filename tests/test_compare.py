@@ -512,14 +512,14 @@ def test_a_candidate_within_the_seed_spread_is_reproduced_statistically(normalis
 
 
 def test_one_training_seed_per_method_cannot_be_reproduced_statistically(tmp_path):
-    # The committed authors folder (one seed per method), its E2E run's training curve 5 points lower.
+    # The committed authors folder read as one seed per method, its E2E run's training curve 5 points lower.
     import csv
 
     from safenav_artifact.statistical import compare_statistically
 
     ref = _copy(ROOT / "results" / "authors", tmp_path / "ref")
     cand = _copy(ref, tmp_path / "cand")
-    profile = json.loads((ref / "manifest.json").read_text())["profile"]
+    profile = json.loads((ref / "manifest.json").read_text())["profile"] | {"train_seeds": [0]}
     path = cand / "runs" / "e2e-s0" / "metrics.csv"
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
