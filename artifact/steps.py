@@ -50,17 +50,16 @@ def build_steps(profile: Profile) -> list[Step]:
                 deps = (f"train/{run_name(source, seed)}",)
             steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, deps=deps, kind="remote",
                               inputs=files.training(curriculum)))
-            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", without_defaults({
+            evaluation = without_defaults({
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
                 "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes, "robot": profile.robot,
-            }, "evaluate"), deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
-            for model in profile.also_evaluate:
+            }, "evaluate")
+            steps.append(Step(f"evaluate/{name}", "safenav_artifact.steps:evaluate_step", evaluation,
+                              deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
+            for model in profile.also_evaluate:  # the same rooms, seeds and episodes, another checkpoint
                 steps.append(Step(f"evaluate-{model}/{name}", "safenav_artifact.steps:evaluate_alongside_step",
-                                  without_defaults({
-                                      "run": name, "model": model, "rooms": list(profile.eval_rooms),
-                                      "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes,
-                                      "robot": profile.robot}, "evaluate"),
-                                  deps=(f"train/{name}",), kind="remote", inputs=files.evaluation()))
+                                  {**evaluation, "model": model}, deps=(f"train/{name}",), kind="remote",
+                                  inputs=files.evaluation()))
             if seed not in profile.verified_seeds:
                 continue
             steps.append(Step(f"verify/{name}", "safenav_artifact.steps:verify_step", without_defaults({

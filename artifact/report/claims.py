@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, TABLE1, TABLE2, method_name
-from .data import FolderResults, episode_collisions
+from .data import FolderResults, episode_collisions, verified_seeds
 from .statistics import CONFIDENCE, MAX_SEEDS, POWER, contrast, seeds_to_decide
 
 CONFIRMED, REFUTED, INCONCLUSIVE = "confirmed", "refuted", "inconclusive"
@@ -237,7 +237,7 @@ def measure_claims(res: FolderResults, settle: bool = True, samples: dict[str, S
         if cid in samples:
             claims.append(_order_claim(samples[cid], "estimate" if cid == "C4" else "realizable"))
     n = len(res.profile["train_seeds"])
-    n_verified = len(res.verified_runs(res.methods[0])) if res.methods else n
+    n_verified = len(verified_seeds(res.profile))
     return [finalise(c, n_verified if c["id"] in ("C4", "C5") else n, samples.get(c["id"]), settle) for c in claims]
 
 
