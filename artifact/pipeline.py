@@ -178,7 +178,11 @@ ISA_FLAGS = ("avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "avx2", "fma")
 
 
 def cpu_type() -> dict[str, Any]:
-    """The CPU's model name and its vector features, as /proc/cpuinfo gives them (empty where it is absent)."""
+    """The CPU's model name, its vector features and its design, as /proc/cpuinfo gives them.
+
+    The design (vendor, family, model, stepping) tells apart CPUs that report one model name: two
+    generations of "AMD EPYC" round PhysX's approximate reciprocals in their own ways, or may.
+    """
     try:
         info = Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -186,7 +190,30 @@ def cpu_type() -> dict[str, Any]:
     fields = dict(line.split(":", 1) for line in info.split("\n\n")[0].splitlines() if ":" in line)
     fields = {k.strip(): v.strip() for k, v in fields.items()}
     flags = set(fields.get("flags", "").split())
-    return {"model": fields.get("model name", platform.processor()), "isa": [f for f in ISA_FLAGS if f in flags]}
+    design = {k: fields[f] for k, f in (("vendor", "vendor_id"), ("family", "cpu family"), ("model", "model"),
+                                        ("stepping", "stepping")) if f in fields}
+    return {"model": fields.get("model name", platform.processor()), "isa": [f for f in ISA_FLAGS if f in flags],
+            **({"design": design} if design else {})}
+
+
+def cpu_name(cpu: dict[str, Any] | None) -> str:
+    """A CPU record as people read it: "AMD EPYC (avx2 fma; AuthenticAMD family 25 model 1)"."""
+    if not cpu:
+        return "a CPU it does not record"
+    d = cpu.get("design")
+    design = f"; {d.get('vendor', '?')} family {d.get('family', '?')} model {d.get('model', '?')}" if d else ""
+    return f"{cpu.get('model') or 'an unnamed CPU'} ({' '.join(cpu.get('isa') or []) or 'no AVX'}{design})"
+
+
+def same_cpu_type(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two CPU records name one CPU type: one design where both record it, else one model and feature set.
+
+    Stepping is left out: a stepping fixes errata, not the float units.
+    """
+    if a.get("design") and b.get("design"):
+        key = ("vendor", "family", "model")
+        return [a["design"].get(k) for k in key] == [b["design"].get(k) for k in key] and a.get("isa") == b.get("isa")
+    return a.get("model") == b.get("model") and a.get("isa") == b.get("isa")
 
 
 def machine() -> dict[str, Any]:
@@ -390,7 +417,7 @@ class Pipeline:
                 for fut in pool.wait_any(list(running)):
                     sid = running.pop(fut)
                     try:
-                        outputs, seconds, machine_of_step = pool.result(fut)
+                        outputs, seconds, machine_of_step, version = pool.result(fut)
                     except StepFailed:
                         raise
                     except Exception as e:
@@ -399,7 +426,7 @@ class Pipeline:
                     rec = {
                         "schema": SCHEMA, "id": sid, "key": self.keys[sid], "config": s.config, "deps": list(s.deps),
                         "inputs": self.digests[sid], "seeds": {k: v for k, v in s.config.items() if "seed" in k},
-                        "code_version": code_version(), "machine": machine_of_step, "seconds": round(seconds, 2),
+                        "code_version": version, "machine": machine_of_step, "seconds": round(seconds, 2),
                         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "outputs": outputs,
                     }
                     write_json(self.record_path(sid), rec)
@@ -412,14 +439,16 @@ class Pipeline:
         return {sid: self.record(sid) for sid in self.steps}
 
 
-def run_step(step: Step, out_dir: str) -> tuple[dict, float, dict]:
-    """Run one step in this process; returns (outputs, seconds, the CPU and numerics it ran with)."""
+def run_step(step: Step, out_dir: str) -> tuple[dict, float, dict, str]:
+    """Run one step in this process; returns (outputs, seconds, the CPU and numerics it ran with, and the code
+    version read as it started: the code a step imports is the code on disk then, whatever changes later)."""
+    version = code_version()
     module, name = step.func.split(":")
     fn = getattr(importlib.import_module(module), name)
     start = time.perf_counter()
     extra = {"inputs": dict(step.inputs)} if step.inputs else {}
     outputs = fn(step.config, Path(out_dir), **extra) or {}
-    return outputs, time.perf_counter() - start, step_machine()
+    return outputs, time.perf_counter() - start, step_machine(), version
 
 
 def _config_change(rec: dict[str, Any], step: Step) -> str:
@@ -450,8 +479,9 @@ def _die_with_parent(parent: int) -> None:
     GIL nor a Python thread, so a worker deep in a torch or SAPIEN call dies at once and
     cannot write another byte. The signal fires when the parent *thread* that forked the
     worker exits; ProcessPoolExecutor starts workers from the thread that submits, which
-    shuts the pool down (joining the workers) before it returns, so that thread outlives
-    them. The getppid() check covers a parent that died before prctl ran, and a thread
+    shuts the pool down (joining the workers) before it returns, and replaces a worker that
+    has run its step from its manager thread, which joins every worker before it ends: both
+    threads outlive the workers they start. The getppid() check covers a parent that died before prctl ran, and a thread
     that polls getppid() is the fallback where prctl is not available.
     """
     armed = False
@@ -477,11 +507,17 @@ def _watch_parent(parent: int) -> None:
 
 
 class _LocalPool:
-    """Steps on this machine's cores: one process per step (SAPIEN scenes do not pickle)."""
+    """Steps on this machine's cores: a fresh process for each step (SAPIEN scenes do not pickle).
+
+    A fresh process imports the code as it is when the step starts; a long-lived worker would keep the
+    modules it imported for an earlier step, so a code edit during a long run would give a later step a mix
+    of two versions, or fail it on an import. Starting a process costs about a second, against steps of
+    seconds to hours.
+    """
 
     def __init__(self, jobs: int):
         self.jobs = jobs
-        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=1,
                                         initializer=_die_with_parent, initargs=(os.getpid(),)) if jobs > 1 else None
 
     def submit(self, step: Step, out_dir: str):
@@ -522,7 +558,7 @@ class _RayPool:
             env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p), **numerics_state()["env"]}}
             ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
                      log_to_driver=False, runtime_env=env)
-        self.remote = ray.remote(num_cpus=1)(run_step)
+        self.remote = ray.remote(num_cpus=1, max_calls=1)(run_step)  # a fresh worker per step, as locally
         self.local = _LocalPool(1)
 
     def submit(self, step: Step, out_dir: str):

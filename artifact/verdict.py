@@ -32,6 +32,7 @@ from .compare_files import (
     Tolerance,
     json_safe,
 )
+from .pipeline import cpu_name, same_cpu_type
 from .statistical import StatisticalVerdict
 
 
@@ -71,7 +72,7 @@ class Comparison:
         cpus = [r.get("cpu") for r in records]
         if None in cpus:
             return None
-        return cpus[0] == cpus[1] and _pin(records[0]) == _pin(records[1])
+        return same_cpu_type(cpus[0], cpus[1]) and _pin(records[0]) == _pin(records[1])
 
     @property
     def in_tables(self) -> bool:
@@ -112,8 +113,7 @@ class Comparison:
         """Where each folder was made, and what that means for bit-identity."""
         def cpu(key: str) -> str:
             record = self.machines.get(key) or {}
-            c = record.get("cpu")
-            where = f"{c['model']} ({' '.join(c['isa']) or 'no AVX'})" if c else "a CPU it does not record"
+            where = cpu_name(record.get("cpu"))
             pin = _pin(record)[0]
             return f"{where}, {'numerics pin ' + pin if pin else 'no numerics pin'}"
 

@@ -53,3 +53,20 @@ def wait_for_release(config, out: Path):
         time.sleep(0.02)
     (out / f"finished-{config['name']}.txt").write_text("written after the release\n")
     return {"name": config["name"]}
+
+
+def report_process(config, out: Path):
+    """This process's pid, and a value read from a module file the test may edit between steps."""
+    import importlib
+    import os
+    import sys
+
+    sys.path.insert(0, str(out))
+    edited = importlib.import_module("edited_module")
+    return {"pid": os.getpid(), "value": edited.VALUE}
+
+
+def edit_module(config, out: Path):
+    """Change the module that report_process reads: a code edit in the middle of a run."""
+    (out / "edited_module.py").write_text(f"VALUE = {config['value']}\n")
+    return {}

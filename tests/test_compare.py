@@ -156,6 +156,15 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     same = _artifact("compare", ref, cand)
     assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
     assert "machines: both made on CPU A (avx2 fma), no numerics pin" in same.stdout
+    # One model name and feature set, two designs (two generations sold under one name): two CPU types.
+    _set_cpu(ref, {**here, "design": {"vendor": "AuthenticAMD", "family": "25", "model": "1", "stepping": "1"}})
+    _set_cpu(cand, {**here, "design": {"vendor": "AuthenticAMD", "family": "26", "model": "2", "stepping": "1"}})
+    designs = _artifact("compare", ref, cand)
+    assert designs.returncode == 0 and "REPRODUCED IN ITS TABLES" in designs.stdout.strip().splitlines()[-1]
+    assert "reference was made on CPU A (avx2 fma; AuthenticAMD family 25 model 1)" in designs.stdout
+    _set_cpu(ref, here)  # a record without the design: judged by model name and features, one type
+    assert _artifact("compare", ref, cand).returncode == 1
+    _set_cpu(cand, here)
     # On one CPU type, a folder made under the numerics pin and one made before it differ by the pin's rounding.
     _set_numerics(cand, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
     pinned = _artifact("compare", ref, cand)

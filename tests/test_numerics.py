@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -47,6 +48,8 @@ def test_every_step_record_names_its_cpu_and_numerics(tmp_path):
     records = Pipeline([Step("n/a", "pipeline_steps:make_number", {"value": 1})], tmp_path).run(jobs=1)
     machine = records["n/a"]["machine"]
     assert machine["cpu"]["model"] and "numerics" in machine
+    if Path("/proc/cpuinfo").exists():  # the design tells apart CPUs sold under one model name
+        assert {"vendor", "family", "model"} <= set(machine["cpu"]["design"])
     assert machine["numerics"]["pin"] == (PIN_NAME if AVX2 else None)
 
 

@@ -79,6 +79,21 @@ def test_two_jobs_run_in_parallel_processes(tmp_path):
     assert len(pids) == 2 and os.getpid() not in pids, f"the two steps ran in processes {pids}"
 
 
+def test_every_step_runs_in_a_fresh_process_that_imports_the_code_as_it_is_then(tmp_path):
+    """Four steps at two jobs run in four processes; a module edited in the middle of the run is read anew
+    by a later step (a long-lived worker would hand it the module it imported for an earlier step)."""
+    (tmp_path / "edited_module.py").write_text("VALUE = 1\n")
+    first = [f"p/{i}" for i in range(4)]
+    steps = [Step(sid, "pipeline_steps:report_process", {"i": i}) for i, sid in enumerate(first)]
+    steps.append(Step("edit", "pipeline_steps:edit_module", {"value": 2}, deps=tuple(first)))
+    steps.append(Step("p/after", "pipeline_steps:report_process", {"i": 4}, deps=("edit",)))
+    records = Pipeline(steps, tmp_path).run(jobs=2)
+    pids = {records[sid]["outputs"]["pid"] for sid in first}
+    assert len(pids) == 4 and os.getpid() not in pids, f"four steps ran in processes {pids}"
+    assert {records[sid]["outputs"]["value"] for sid in first} == {1}
+    assert records["p/after"]["outputs"]["value"] == 2
+
+
 def test_the_paper_graph_has_every_run_evaluated_and_verified():
     ids = [s.id for s in build_steps(PAPER)]
     for m in ("e2e", "tol", "ft"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import shutil
@@ -239,10 +240,20 @@ def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
 
     records = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper" / "steps").rglob("*.json")]
     one = _made_on(records)
-    assert f"AMD EPYC, numerics pin `x86-64-avx2-compatible-1` ({len(records)} steps)" in one and "same bits" in one
+    assert f"AMD EPYC (avx2 fma), numerics pin `x86-64-avx2-compatible-1` ({len(records)} steps)" in one
+    assert "same bits" in one
     old = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper-normalised" / "steps").rglob("*.json")]
+    old = [r for r in old if not (r.get("machine") or {}).get("cpu")]
     mixed = _made_on(records[:3] + old[:2])
     assert "a CPU it does not record, no numerics pin (2 steps)" in mixed and "only statistically" in mixed
+    # One model name, two designs (two generations of one product line): two CPU types.
+    zen3, zen5 = (copy.deepcopy(records[0]) for _ in range(2))
+    zen3["machine"]["cpu"]["design"] = {"vendor": "AuthenticAMD", "family": "25", "model": "1", "stepping": "1"}
+    zen5["machine"]["cpu"]["design"] = {"vendor": "AuthenticAMD", "family": "26", "model": "2", "stepping": "1"}
+    two = _made_on([zen3, zen5])
+    assert "AuthenticAMD family 25 model 1" in two and "family 26 model 2" in two and "only statistically" in two
+    # A record from before designs were recorded is judged by model name and features.
+    assert "same bits" in _made_on([zen3, records[1]])
 
 
 def test_a_profile_may_verify_some_of_its_seeds_and_the_report_says_which(tmp_path):

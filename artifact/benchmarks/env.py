@@ -185,18 +185,18 @@ def run(args: argparse.Namespace) -> dict:
     import torch
 
     from safenav_artifact.errors import BadInput
-    from safenav_artifact.pipeline import cpu_type
+    from safenav_artifact.pipeline import cpu_name, cpu_type
 
     if args.num_envs < 1 or not args.seconds > 0 or args.episodes < 1:
         raise BadInput("--num-envs and --episodes must be at least 1 and --seconds positive")
     if args.physx_settings:
         from . import physx_settings
 
-        return {"cpu": cpu_type()["model"], "load_average_before": [round(x, 2) for x in os.getloadavg()],
+        return {"cpu": cpu_name(cpu_type()), "load_average_before": [round(x, 2) for x in os.getloadavg()],
                 **physx_settings.run(args), "load_average_after": [round(x, 2) for x in os.getloadavg()]}
     torch.manual_seed(0)
     np.random.seed(0)
-    out = {"room": args.room, "preset": args.preset, "num_envs": args.num_envs, "cpu": cpu_type()["model"],
+    out = {"room": args.room, "preset": args.preset, "num_envs": args.num_envs, "cpu": cpu_name(cpu_type()),
            "load_average_before": [round(x, 2) for x in os.getloadavg()]}
     out.update(_measure_pair(args))
     slow = _physx_lidar_rate(args)

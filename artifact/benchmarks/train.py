@@ -101,13 +101,9 @@ def _cpu_s() -> float:
 
 def _machine() -> dict:
     """The CPU this ran on and the machine's load when it started (a shared machine's figures drift with it)."""
-    model = "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
-    except OSError:
-        pass
-    return {"cpu": model, "cores": os.cpu_count(), "load_before": round(os.getloadavg()[0], 2)}
+    from safenav_artifact.pipeline import cpu_name, cpu_type
+
+    return {"cpu": cpu_name(cpu_type()), "cores": os.cpu_count(), "load_before": round(os.getloadavg()[0], 2)}
 
 
 # -- the direct engine against the previous one, in this process -----------------------

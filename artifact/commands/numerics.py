@@ -34,7 +34,7 @@ def add_parser(sub, name: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from safenav_artifact.numerics import numerics_state
-    from safenav_artifact.pipeline import cpu_type
+    from safenav_artifact.pipeline import cpu_name, cpu_type
 
     other = _read_fingerprint(args.compare) if args.compare else None
     result = {"cpu": cpu_type(), "numerics": numerics_state()}
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(result, sort_keys=True))
         return 1 if differ else 0
     cpu, num = result["cpu"], result["numerics"]
-    print(f"cpu       {cpu['model']} ({' '.join(cpu['isa']) or 'no AVX'})")
+    print(f"cpu       {cpu_name(cpu)}")
     print(f"pin       {num['pin'] or 'none'}" + (f" ({num['reason']})" if num.get("reason") else ""))
     for k, v in num["env"].items():
         print(f"  {k}={v}")
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
             "  same" if other["probe"][k] == v else f"  DIFFERS (there {other['probe'][k]})")
         print(f"{k:<18}{v}{mark}")
     if other is not None:
-        print(f"compared with {args.compare} ({other.get('cpu', {}).get('model', 'a CPU it does not record')}): "
+        print(f"compared with {args.compare} ({cpu_name(other.get('cpu'))}): "
               + (f"{len(differ)} pinned kernel(s) differ" if differ else "every pinned kernel agrees"))
     return 1 if differ else 0
 

@@ -1,6 +1,6 @@
 """`artifact reproduce-all`: every table and figure of the paper from pinned seeds.
 
-Trains 3 methods x 3 seeds, evaluates each in the six test rooms, verifies each,
+Trains each of the profile's methods for each of its seeds, evaluates each in its test rooms, verifies each,
 then writes tables/, figures/, REPORT.md and manifest.json under --out (default
 runs/reproduce/<profile>, a work folder: the committed results/<profile> is the
 reference and is not written). --profile names a built-in profile or a profile

@@ -13,6 +13,7 @@ import numpy as np
 from safenav_recipes.atomic import write_json, write_text
 
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
+from ..pipeline import cpu_name, same_cpu_type
 from . import claims as claim_rules
 from .alongside import alongside_lines, compare_checkpoints
 from .data import FolderResults, load_folder
@@ -197,14 +198,20 @@ def _header(r: Report) -> list[str]:
 def _made_on(records: list[dict[str, Any]]) -> str:
     """Which CPUs and numerics pins made the folder's steps (from their records), and what that means for a rerun."""
     made: dict[str, int] = {}
+    cpus: list[dict[str, Any]] = []
+    pins: set[str | None] = set()
     for rec in records:
         machine = rec.get("machine") or {}
-        cpu = (machine.get("cpu") or {}).get("model")
+        cpu = machine.get("cpu")
         pin = (machine.get("numerics") or {}).get("pin")
-        key = f"{cpu or 'a CPU it does not record'}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}"
+        key = f"{cpu_name(cpu)}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}"
         made[key] = made.get(key, 0) + 1
+        cpus.append(cpu or {})
+        pins.add(pin)
     parts = "; ".join(f"{k} ({n} step{'s' if n != 1 else ''})" for k, n in made.items())
-    if len(made) == 1 and "no numerics pin" not in parts and "does not record" not in parts:
+    # Records from before the design was recorded name one type under two keys: judge by type, not by text.
+    one_type = all(c and same_cpu_type(c, cpus[0]) for c in cpus)
+    if one_type and len(pins) == 1 and None not in pins:
         return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
                 "elsewhere `artifact compare` gives a statistical verdict (README, Numerics).")
     return (f"**Made on**: {parts}. Not every step is known to come from one CPU design under one numerics "
