@@ -47,7 +47,7 @@ def test_each_run_gets_one_more_evaluation_step_per_checkpoint(tmp_path):
         k: v for k, v in main_eval.config.items() if k != "model"}, "the same rooms, seeds and episodes"
     assert set(steps["report"].deps) >= set(extra)
     # Without the field the plan is what it was: no step of another checkpoint, and the same profile record.
-    plain = load_profile(_profile(tmp_path, 'base = "authors"\ntrain_seeds = [0, 1]\n'))
+    plain = load_profile(_profile(tmp_path, 'base = "paper"\nlearner = "authors"\ntrain_seeds = [0, 1]\n'))
     assert not any(s.id.startswith("evaluate-") for s in build_steps(plain))
     assert "also_evaluate" not in plain.as_dict() and profile.as_dict()["also_evaluate"] == ("authors-rule",)
 
