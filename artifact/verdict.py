@@ -165,8 +165,11 @@ class Comparison:
             if self.statistical.ok:
                 return f"verdict: REPRODUCED STATISTICALLY: {differ}; {self.statistical.summary()}{info_s}"
             return f"verdict: NOT REPRODUCED: {differ}; {self.statistical.summary()}{info_s}"
-        why = ("; the tables differ although the files they are computed from match: the candidate's report was "
-               "made by other code, or edited" if self.report_mismatch else "")
+        grown = sum(i.status == EXTRA and i.kind in DATA for i in self.items) if self.report_mismatch else 0
+        why = ("; the tables differ although every data file both folders hold matches, and the candidate holds "
+               f"{grown} data files the reference does not (more seeds or rooms), which its tables count" if grown
+               else "; the tables differ although the files they are computed from match: the candidate's report "
+               "was made by other code, or edited" if self.report_mismatch else "")
         return (f"verdict: NOT REPRODUCED: {differ}; first: {first.file}{where}{why}{self._claims_s()}{info_s}")
 
     def as_dict(self) -> dict[str, Any]:

@@ -319,6 +319,27 @@ def test_missing_files_fail_and_extra_files_are_listed(quick_copy, tmp_path):
     assert not cmp.ok
 
 
+def test_a_folder_grown_by_a_seed_is_told_from_an_edited_report(quick_copy, tmp_path):
+    """A reference without the candidate's third seed (its tables count two): every shared data file matches,
+    the tables differ, and the verdict says the candidate holds more data rather than blaming its report."""
+    ref = _copy(quick_copy, tmp_path / "ref")
+    for m in ("e2e", "tol", "ft"):
+        shutil.rmtree(ref / "eval" / f"{m}-s2")
+        for f in (ref / "verify").glob(f"{m}-s2*"):
+            f.unlink()
+    table = ref / "tables" / "table1_collision_gain.csv"
+    rows = table.read_text().splitlines()
+    rows[1] = rows[1] + "0"  # what a two-seed table would differ in
+    table.write_text("\n".join(rows) + "\n")
+    cmp = compare_folders(ref, quick_copy)
+    assert not cmp.ok and cmp.report_mismatch
+    assert "the candidate holds 15 data files the reference does not (more seeds or rooms)" in cmp.verdict()
+    # The same table difference with every seed in both folders points at the report.
+    edited = _copy(quick_copy, tmp_path / "edited")
+    (edited / "tables" / table.name).write_bytes(table.read_bytes())
+    assert "report was made by other code, or edited" in compare_folders(edited, quick_copy).verdict()
+
+
 def test_bad_input_is_one_line_and_exit_2(quick_copy, tmp_path, capsys):
     r = _artifact("compare", QUICK, tmp_path / "nowhere")
     assert r.returncode == 2 and r.stdout == ""
