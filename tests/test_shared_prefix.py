@@ -91,7 +91,9 @@ def test_the_pipeline_branches_ft_from_tol_where_the_profile_asks(tmp_path):
     assert steps["train/ft-s1"].deps == ("train/tol-s1",)
     assert steps["train/ft-s1"].config["prefix"] == {"run": "tol-s1", "stages": 2}
     assert steps["train/tol-s1"].deps == () and "prefix" not in steps["train/e2e-s0"].config
-    plain = {s.id: s for s in build_steps(AUTHORS)}
+    assert AUTHORS.shared_prefixes and {s.id: s for s in build_steps(AUTHORS)}["train/ft-s0"].deps == ("train/tol-s0",)
+    path.write_text('base = "authors"\ntrain_seeds = [0, 1]\nshared_prefixes = false\n')
+    plain = {s.id: s for s in build_steps(load_profile(path))}
     assert plain["train/ft-s0"].deps == () and "prefix" not in plain["train/ft-s0"].config
 
 
