@@ -76,3 +76,17 @@ def test_compare_names_the_kernels_that_differ_from_another_machine(tmp_path):
     assert same.returncode == 0 and "every pinned kernel agrees" in same.stdout
     other = subprocess.run([*run, str(tmp_path / "other.json")], capture_output=True, text=True, timeout=300)
     assert other.returncode == 1 and "torch_mm_6" in other.stdout and "DIFFERS" in other.stdout
+
+
+@needs_avx2
+@pytest.mark.parametrize("fingerprint", sorted((Path(__file__).resolve().parents[1] / "docs" / "numerics-probes")
+                                               .glob("*.json")), ids=lambda p: p.stem)
+def test_the_pinned_kernels_give_the_bits_recorded_on_another_cpu_design(fingerprint):
+    """`artifact numerics --probe` as recorded on real CPUs of other designs (docs/numerics-probes/): under the
+    pin every kernel it decides gives the same bits here, whatever this CPU is."""
+    from safenav_artifact.numerics_probe import KERNEL_KEYS
+
+    there = json.loads(fingerprint.read_text())
+    here = _numerics("--probe")["probe"]  # with the world: the numba lidar is a pinned kernel too
+    assert {k: here[k] for k in KERNEL_KEYS} == {k: there["probe"][k] for k in KERNEL_KEYS}
+
