@@ -156,6 +156,15 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     same = _artifact("compare", ref, cand)
     assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
     assert "machines: both made on CPU A (avx2 fma), no numerics pin" in same.stdout
+    # One model name and feature set, two designs (two generations sold under one name): two CPU types.
+    _set_cpu(ref, {**here, "design": {"vendor": "AuthenticAMD", "family": "25", "model": "1", "stepping": "1"}})
+    _set_cpu(cand, {**here, "design": {"vendor": "AuthenticAMD", "family": "26", "model": "2", "stepping": "1"}})
+    designs = _artifact("compare", ref, cand)
+    assert designs.returncode == 0 and "REPRODUCED IN ITS TABLES" in designs.stdout.strip().splitlines()[-1]
+    assert "reference was made on CPU A (avx2 fma; AuthenticAMD family 25 model 1)" in designs.stdout
+    _set_cpu(ref, here)  # a record without the design: judged by model name and features, one type
+    assert _artifact("compare", ref, cand).returncode == 1
+    _set_cpu(cand, here)
     # On one CPU type, a folder made under the numerics pin and one made before it differ by the pin's rounding.
     _set_numerics(cand, {"pin": "x86-64-avx2-compatible-1", "env": {"MKL_CBWR": "COMPATIBLE"}})
     pinned = _artifact("compare", ref, cand)
@@ -308,6 +317,27 @@ def test_missing_files_fail_and_extra_files_are_listed(quick_copy, tmp_path):
     status = {i.file: i.status for i in cmp.items if i.status != "byte-identical"}
     assert status == {"verify/tol-s0.json": "missing", "tables/notes.csv": "extra"}
     assert not cmp.ok
+
+
+def test_a_folder_grown_by_a_seed_is_told_from_an_edited_report(quick_copy, tmp_path):
+    """A reference without the candidate's third seed (its tables count two): every shared data file matches,
+    the tables differ, and the verdict says the candidate holds more data rather than blaming its report."""
+    ref = _copy(quick_copy, tmp_path / "ref")
+    for m in ("e2e", "tol", "ft"):
+        shutil.rmtree(ref / "eval" / f"{m}-s2")
+        for f in (ref / "verify").glob(f"{m}-s2*"):
+            f.unlink()
+    table = ref / "tables" / "table1_collision_gain.csv"
+    rows = table.read_text().splitlines()
+    rows[1] = rows[1] + "0"  # what a two-seed table would differ in
+    table.write_text("\n".join(rows) + "\n")
+    cmp = compare_folders(ref, quick_copy)
+    assert not cmp.ok and cmp.report_mismatch
+    assert "the candidate holds 15 data files the reference does not (more seeds or rooms)" in cmp.verdict()
+    # The same table difference with every seed in both folders points at the report.
+    edited = _copy(quick_copy, tmp_path / "edited")
+    (edited / "tables" / table.name).write_bytes(table.read_bytes())
+    assert "report was made by other code, or edited" in compare_folders(edited, quick_copy).verdict()
 
 
 def test_bad_input_is_one_line_and_exit_2(quick_copy, tmp_path, capsys):
