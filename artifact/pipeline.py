@@ -98,17 +98,19 @@ def canonical_hash(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
 
 
-def code_version() -> str:
-    """The git commit of the artifact (with "+dirty" when the tree has changes), or "unknown"."""
-    root = _checkout()
+def code_version(root: Path | None = None) -> str:
+    """The git commit of the artifact's checkout (root: this code's own), with "+dirty" when its code
+    (CODE_PATHS) has uncommitted changes, or "unknown". A results folder growing in the checkout, or an
+    edited doc or test, changes no result and leaves the version clean."""
+    root = root or _checkout()
     # Only a source checkout has a commit: an installed package's folder may sit inside another repository.
     if root is None:
         return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                                 check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
+                               cwd=root, capture_output=True, text=True, check=True).stdout.strip()
         return commit + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")

@@ -94,6 +94,30 @@ def test_every_step_runs_in_a_fresh_process_that_imports_the_code_as_it_is_then(
     assert records["p/after"]["outputs"]["value"] == 2
 
 
+def test_the_code_version_is_dirty_for_code_changes_only(tmp_path):
+    """A real git checkout: a results folder growing in it, or an edited doc, leaves the version clean."""
+    import subprocess
+
+    from safenav_artifact.pipeline import code_version
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout
+
+    (tmp_path / "artifact").mkdir()
+    (tmp_path / "results").mkdir()
+    for name in ("artifact/steps.py", "results/table.csv", "README.md"):
+        (tmp_path / name).write_text("1\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "first")
+    commit = git("rev-parse", "HEAD").strip()
+    (tmp_path / "results" / "table.csv").write_text("2\n")
+    (tmp_path / "README.md").write_text("2\n")
+    assert code_version(tmp_path) == commit
+    (tmp_path / "artifact" / "steps.py").write_text("2\n")
+    assert code_version(tmp_path) == commit + "+dirty"
+
+
 def test_the_paper_graph_has_every_run_evaluated_and_verified():
     ids = [s.id for s in build_steps(PAPER)]
     for m in ("e2e", "tol", "ft"):
