@@ -252,8 +252,11 @@ def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
     zen5["machine"]["cpu"]["design"] = {"vendor": "AuthenticAMD", "family": "26", "model": "2", "stepping": "1"}
     two = _made_on([zen3, zen5])
     assert "AuthenticAMD family 25 model 1" in two and "family 26 model 2" in two and "only statistically" in two
-    # A record from before designs were recorded is judged by model name and features.
-    assert "same bits" in _made_on([zen3, records[1]])
+    # A record from before designs were recorded is judged by model name and features, and counted with
+    # the records of its type under the most detailed name.
+    merged = _made_on([zen3, records[1]])
+    assert "same bits" in merged and "AMD EPYC (avx2 fma; AuthenticAMD family 25 model 1), numerics pin" in merged
+    assert "(2 steps)" in merged
 
 
 def test_a_profile_may_verify_some_of_its_seeds_and_the_report_says_which(tmp_path):

@@ -197,19 +197,25 @@ def _header(r: Report) -> list[str]:
 
 def _made_on(records: list[dict[str, Any]]) -> str:
     """Which CPUs and numerics pins made the folder's steps (from their records), and what that means for a rerun."""
-    made: dict[str, int] = {}
-    cpus: list[dict[str, Any]] = []
-    pins: set[str | None] = set()
+    # (cpu, pin, steps): records of one CPU type and pin count together, named by the most detailed record
+    # (records from before the design was recorded name the model and features only).
+    groups: list[list[Any]] = []
     for rec in records:
         machine = rec.get("machine") or {}
-        cpu = machine.get("cpu")
+        cpu = machine.get("cpu") or {}
         pin = (machine.get("numerics") or {}).get("pin")
-        key = f"{cpu_name(cpu)}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}"
-        made[key] = made.get(key, 0) + 1
-        cpus.append(cpu or {})
-        pins.add(pin)
+        group = next((g for g in groups if g[1] == pin and bool(g[0]) == bool(cpu)
+                      and (not cpu or same_cpu_type(g[0], cpu))), None)
+        if group is None:
+            groups.append([cpu, pin, 1])
+            continue
+        group[2] += 1
+        if cpu.get("design") and not group[0].get("design"):
+            group[0] = cpu
+    made = {f"{cpu_name(cpu)}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}": n for cpu, pin, n in groups}
+    cpus = [g[0] for g in groups]
+    pins = {g[1] for g in groups}
     parts = "; ".join(f"{k} ({n} step{'s' if n != 1 else ''})" for k, n in made.items())
-    # Records from before the design was recorded name one type under two keys: judge by type, not by text.
     one_type = all(c and same_cpu_type(c, cpus[0]) for c in cpus)
     if one_type and len(pins) == 1 and None not in pins:
         return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
