@@ -240,10 +240,11 @@ def test_a_report_names_the_cpus_and_pins_its_steps_were_made_with():
 
     records = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper" / "steps").rglob("*.json")]
     one = _made_on(records)
+    records = [r for r in records if r["id"] != "report"]  # the report step is not counted
     assert f"AMD EPYC (avx2 fma), numerics pin `x86-64-avx2-compatible-1` ({len(records)} steps)" in one
     assert "same bits" in one
     old = [json.loads(p.read_text()) for p in (ROOT / "results" / "paper-normalised" / "steps").rglob("*.json")]
-    old = [r for r in old if not (r.get("machine") or {}).get("cpu")]
+    old = [r for r in old if not (r.get("machine") or {}).get("cpu") and r["id"] != "report"]
     mixed = _made_on(records[:3] + old[:2])
     assert "a CPU it does not record, no numerics pin (2 steps)" in mixed and "only statistically" in mixed
     # One model name, two designs (two generations of one product line): two CPU types.
@@ -293,3 +294,20 @@ def test_a_profile_may_verify_some_of_its_seeds_and_the_report_says_which(tmp_pa
 
     assert claims["C4"]["value"] == pytest.approx([rate("ft") - rate("tol"), rate("e2e") - rate("ft")])
     assert "C2" in claims, "the evaluation claims still read every seed"
+
+
+def test_the_wall_time_span_leaves_out_a_report_made_again_later():
+    """results/quick's records with its report step made again ten days later: the span is the computing steps'."""
+    from types import SimpleNamespace
+
+    from safenav_artifact.report.markdown import _wall_time
+
+    records = [json.loads(p.read_text()) for p in sorted((ROOT / "results" / "quick" / "steps").rglob("*.json"))]
+    steps = [r for r in records if r["id"] != "report"]
+    later = {"id": "report", "seconds": 20.0, "finished": "2099-01-01T00:00:00+0000"}
+
+    def span(recs):
+        line = next(x for x in _wall_time(SimpleNamespace(res=SimpleNamespace(records=recs))) if "wall time" in x)
+        return float(line.split("|")[2].split()[0])
+
+    assert span(steps + [later]) == span(steps) < 24 * 3600

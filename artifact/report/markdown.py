@@ -200,7 +200,9 @@ def _made_on(records: list[dict[str, Any]]) -> str:
     # (cpu, pin, steps): records of one CPU type and pin count together, named by the most detailed record
     # (records from before the design was recorded name the model and features only).
     groups: list[list[Any]] = []
-    for rec in records:
+    # The report step is left out: it computes the tables from the files, which round alike on every CPU
+    # under the pin, and a report made again elsewhere says nothing of where the data were made.
+    for rec in (r for r in records if r.get("id") != "report"):
         machine = rec.get("machine") or {}
         cpu = machine.get("cpu") or {}
         pin = (machine.get("numerics") or {}).get("pin")
@@ -335,11 +337,14 @@ def _wall_time(r: Report) -> list[str]:
         return []
     lines = ["## Wall time per step (from the step records)", "", "| step | seconds |", "|---|---|",
              *[f"| {x['id']} | {x['seconds']:.0f} |" for x in records]]
-    ends = [datetime.strptime(x["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for x in records]
-    span = max(ends) - min(e - x["seconds"] for e, x in zip(ends, records, strict=True))
+    # The report step is left out of the span: a report made again later would stretch it to that day.
+    timed = [x for x in records if x["id"] != "report"] or records
+    ends = [datetime.strptime(x["finished"], "%Y-%m-%dT%H:%M:%S%z").timestamp() for x in timed]
+    span = max(ends) - min(e - x["seconds"] for e, x in zip(ends, timed, strict=True))
     total = sum(x["seconds"] for x in records)
     return lines + [f"| **sum of step times** | {total:.0f} ({total / 3600:.2f} h) |",
-                    f"| **wall time, first step start to last step end** | {span:.0f} ({span / 3600:.2f} h) |", ""]
+                    f"| **wall time, first step start to last step end (the report aside)** | {span:.0f} "
+                    f"({span / 3600:.2f} h) |", ""]
 
 
 def _footer(r: Report) -> list[str]:
