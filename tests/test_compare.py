@@ -542,14 +542,22 @@ def test_a_candidate_within_the_seed_spread_is_reproduced_statistically(normalis
 
 
 def test_one_training_seed_per_method_cannot_be_reproduced_statistically(tmp_path):
-    # The committed authors folder read as one seed per method, its E2E run's training curve 5 points lower.
+    # The committed authors folder cut to its first seed per method (its tables made from that seed's files),
+    # and a copy whose E2E run's training curve is 5 points lower.
     import csv
 
+    from safenav_artifact.report.data import load_folder
+    from safenav_artifact.report.tables import table1, table2
     from safenav_artifact.statistical import compare_statistically
 
-    ref = _copy(ROOT / "results" / "authors", tmp_path / "ref")
-    cand = _copy(ref, tmp_path / "cand")
+    ref = tmp_path / "ref"
+    shutil.copytree(ROOT / "results" / "authors", ref,
+                    ignore=shutil.ignore_patterns("*-s[1-9]", "*-s[1-9].json", "*-s[1-9]-states.json", "*.png", "*.pdf"))
     profile = json.loads((ref / "manifest.json").read_text())["profile"] | {"train_seeds": [0]}
+    folder = load_folder(ref, profile)
+    table1(folder)
+    table2(folder)
+    cand = _copy(ref, tmp_path / "cand")
     path = cand / "runs" / "e2e-s0" / "metrics.csv"
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
