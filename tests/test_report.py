@@ -225,9 +225,9 @@ def test_summarize_takes_the_folders_it_is_given_and_refuses_one_that_is_not_a_r
     shutil.copytree(ROOT / "results" / "paper-normalised" / "tables", folder / "tables")
     assert main(["summarize", "--results", str(tmp_path), str(folder)]) == 0
     text = (tmp_path / "SUMMARY.md").read_text()
-    assert "`paper-normalised`: paper-normalised preset, this artifact's learner, 3 seeds per method" in text
+    assert "`paper-normalised`: paper-normalised preset, this artifact's learner, 6 seeds per method" in text
     assert "Welch t intervals" in text and "## How many seeds would settle the open claims" in text
-    assert "| `paper-normalised` | 9 | 1 (11 %) |" in text  # the lottery's ToL pairs reaching 10.8 pp
+    assert "| `paper-normalised` | 36 | 2 (6 %) |" in text  # the lottery's ToL pairs reaching 10.8 pp
     assert "`paper`:" not in text  # only the folder given
     capsys.readouterr()
     assert main(["summarize", "--results", str(tmp_path), str(tmp_path / "tables")]) == 2
