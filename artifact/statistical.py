@@ -325,9 +325,10 @@ def _collisions(res, method: str, room: str, rooms: list[str]) -> np.ndarray:
 
 
 def _rates(res, method: str, prop: str, key: str) -> np.ndarray | None:
-    """Per seed: the mean over the verified models of the property's box estimate or realizable rate (%)."""
+    """Per verified seed (the profile's verify_seeds): the mean over the verified models of the property's box
+    estimate or realizable rate (%)."""
     per_seed = []
-    for run in res.runs(method):
+    for run in res.verified_runs(method):
         rows = [r for r in res.verify[run] if r["property"] == prop]
         if key == "estimate":
             values = [r["estimate"] for r in rows]

@@ -497,6 +497,10 @@ def _shift_collisions(folder: Path, method: str, by: float) -> None:
     write_report(folder, profile)
 
 
+# A rerun's CPU of another type than the reference's (a folder made on one CPU type must match bit for bit).
+OTHER_CPU = {"model": "CPU B", "isa": ["avx2", "fma"], "design": {"vendor": "GenuineIntel", "family": "6", "model": "85"}}
+
+
 def _tol_seed_spread(folder: Path) -> float:
     """ToL's standard deviation over training seeds of its unseen-room collision rate (pp)."""
     from safenav_artifact.report.data import load_folder
@@ -508,6 +512,7 @@ def _tol_seed_spread(folder: Path) -> float:
 def test_a_candidate_whose_tol_effect_moved_beyond_the_seed_spread_is_not_reproduced(normalised, tmp_path):
     spread = _tol_seed_spread(normalised)
     cand = _copy(normalised, tmp_path / "cand")
+    _set_cpu(cand, OTHER_CPU)
     _shift_collisions(cand, "tol", 6 * spread / 100)  # ToL collides 6 seed standard deviations more
     r = _artifact("compare", normalised, cand)
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-2000:]
@@ -528,13 +533,16 @@ def test_a_candidate_whose_tol_effect_moved_beyond_the_seed_spread_is_not_reprod
 def test_a_candidate_within_the_seed_spread_is_reproduced_statistically(normalised, tmp_path):
     spread = _tol_seed_spread(normalised)
     cand = _copy(normalised, tmp_path / "cand")
-    # Small enough to keep C2's verdict: its interval's upper end lies 3.7 pp above the paper's 10.8.
+    _set_cpu(cand, OTHER_CPU)
+    # Small enough to keep C2's verdict: its interval's upper end lies 7.2 pp below the paper's 10.8.
     _shift_collisions(cand, "tol", 0.1 * spread / 100)
     _shift_collisions(cand, "e2e", -0.1 * spread / 100)
     r = _artifact("compare", normalised, cand)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     verdict = r.stdout.strip().splitlines()[-1]
-    assert verdict.startswith("verdict: REPRODUCED STATISTICALLY: ") and "evaluation 6" in verdict
+    seeds = json.loads((normalised / "manifest.json").read_text())["profile"]["train_seeds"]
+    shifted = 2 * len(seeds)  # ToL's and E2E's evaluation summaries, one a seed
+    assert verdict.startswith("verdict: REPRODUCED STATISTICALLY: ") and f"evaluation {shifted}" in verdict
     assert "has the reference's verdict" in verdict
     assert "FAIL" not in r.stdout and "pass  C2:" in r.stdout
     # --exact asks for the files themselves.

@@ -102,9 +102,9 @@ def test_the_profiles_carry_their_preset_and_keep_the_paper_keys():
         assert PROFILES[name].preset == preset
     for name in ("paper-normalised", "released"):
         p = PROFILES[name]
-        # The paper's protocol, only in another world (and over the seeds its folder holds).
+        # The paper's protocol, only in another world (over the seeds its folder holds, verifying some of them).
         assert replace(p, name="paper", preset="paper", reference_policies=False,
-                       train_seeds=PAPER_PROFILE.train_seeds) == PAPER_PROFILE
+                       train_seeds=PAPER_PROFILE.train_seeds, verify_seeds=PAPER_PROFILE.verify_seeds) == PAPER_PROFILE
         train = [s for s in build_steps(p) if s.id.startswith("train/")]
         assert len(train) == 3 * len(p.train_seeds) and all(s.config["preset"] == name and s.config["profile"] == "paper" for s in train)
     # The default preset stays out of the step configurations, so the committed records keep their keys.

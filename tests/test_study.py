@@ -283,8 +283,9 @@ def test_an_old_record_reruns_when_a_file_it_read_has_changed_since(tmp_path, ca
     assert _runs(_plan(profile, work, capsys)) == set(), "the same content as the shipped file reran"
     _edit(tol, "freeze = [0, 1]", "freeze = [0, 1, 2]")
     plan = _plan(profile, work, capsys)
-    seeds = PROFILES["paper-normalised"].train_seeds
-    tol_steps = {f"{k}/tol-s{s}" for k in ("train", "evaluate", "verify", "states") for s in seeds}
+    profile_ = PROFILES["paper-normalised"]
+    tol_steps = ({f"{k}/tol-s{s}" for k in ("train", "evaluate") for s in profile_.train_seeds}
+                 | {f"{k}/tol-s{s}" for k in ("verify", "states") for s in profile_.verify_seeds})
     assert _runs(plan) == tol_steps | {"report"}
     assert plan["train/tol-s0"] == "run (input changed since it ran: curriculum:tol)"
 
