@@ -16,7 +16,7 @@ import struct
 from pathlib import Path
 from typing import Any
 
-from safenav_recipes.train_logging import wandb_and_mode, wandb_settings
+from safenav_recipes.train_logging import finish_wandb, wandb_and_mode, wandb_settings
 
 
 def log_step_summary(out: Path, job_type: str, method: str, seed: int, config: dict[str, Any],
@@ -35,7 +35,7 @@ def log_step_summary(out: Path, job_type: str, method: str, seed: int, config: d
                      settings=wandb_settings(wandb))
     run.log(metrics)
     run.summary.update(metrics)
-    run.finish()
+    finish_wandb(run, out)
     return True
 
 

@@ -199,7 +199,7 @@ class RunLog:
 
     def close(self) -> None:
         if self.wandb is not None:
-            self.wandb.finish()
+            finish_wandb(self.wandb, self.path.parent)
 
 
 def progress_bar(total: int, initial: int, quiet: bool):
@@ -221,8 +221,26 @@ def wandb_and_mode() -> tuple[Any, str] | None:
 
 
 def wandb_settings(wandb: Any) -> Any:
-    """Quiet runs: no banner, no console capture (the progress bar and the CSV are the console)."""
-    return wandb.Settings(silent=True, console="off")
+    """Quiet runs: no banner, no console capture (the progress bar and the CSV are the console), and no
+    system metadata, which names this machine's paths (command line, interpreter, checkout); the step
+    records say which code and machine made a run."""
+    return wandb.Settings(silent=True, console="off", x_disable_meta=True, disable_git=True)
+
+
+def finish_wandb(run: Any, folder: Path) -> None:
+    """Finish a run and keep its files free of this machine's paths: wandb's own logs name the run's folder
+    absolutely, so they are rewritten relative to `folder`, and the link into wandb's cache is removed."""
+    logs = Path(run.dir).parent / "logs"  # run.dir is <run folder>/files
+    run.finish()
+    roots = sorted({os.path.abspath(folder), str(Path(folder).resolve())}, key=len, reverse=True)
+    for log in logs.iterdir() if logs.is_dir() else ():
+        if log.is_symlink():
+            log.unlink()
+        elif log.suffix == ".log":
+            text = log.read_text(errors="replace")
+            for root in roots:
+                text = text.replace(root, ".")
+            log.write_text(text)
 
 
 def _start_wandb(out: Path, config: dict[str, Any], group: str | None):
@@ -234,7 +252,9 @@ def _start_wandb(out: Path, config: dict[str, Any], group: str | None):
     return wandb.init(project=os.environ.get("WANDB_PROJECT", "safenav-curriculum"), mode=mode,
                       group=group or method, name=f"{method}-seed{config['seed']}",
                       id=f"{method}-s{config['seed']}-{config['config_hash'][:8]}", resume="allow",
-                      config={**config, "method": method}, dir=str(out), job_type="train",
+                      # "out" is this machine's path to the run folder, which holds the wandb run itself.
+                      config={**{k: v for k, v in config.items() if k != "out"}, "method": method},
+                      dir=str(out), job_type="train",
                       tags=[config.get("preset", "paper"), config.get("profile", "quick")],
                       settings=wandb_settings(wandb))
 

@@ -20,6 +20,12 @@ def _read_when_flushed(run_dir: Path, timeout: float = 20.0) -> dict:
         time.sleep(0.2)
 
 
+def _machine_paths(run_dir: Path, root: Path) -> list[str]:
+    """The run's files that name `root` absolutely, and its links (wandb links its cache)."""
+    return [str(p) for p in run_dir.rglob("*") if p.is_symlink()
+            or p.is_file() and str(root.resolve()).encode() in p.read_bytes()]
+
+
 def test_a_step_summary_is_an_offline_run_holding_its_keys(tmp_path, monkeypatch):
     monkeypatch.delenv("WANDB_MODE", raising=False)  # the default is offline
     monkeypatch.delenv("WANDB_DISABLED", raising=False)
@@ -32,6 +38,7 @@ def test_a_step_summary_is_an_offline_run_holding_its_keys(tmp_path, monkeypatch
     assert run["config"]["episodes"] == 10 and run["config"]["method"] == "tol"
     assert run["summary"]["envTest1/collision_rate"] == 0.1
     assert "wandb sync" in sync_hint(tmp_path)
+    assert _machine_paths(runs[0], tmp_path) == []
 
 
 def test_a_training_run_logs_every_update_offline(tmp_path, monkeypatch):
@@ -53,6 +60,7 @@ def test_a_training_run_logs_every_update_offline(tmp_path, monkeypatch):
     assert steps == [600, 1200]  # one point per PPO update
     for key in ("rolling_success", "loss_objective", "loss_critic", "kl", "steps_per_s"):
         assert all(key in h for h in run["history"] if "step" in h), key
+    assert _machine_paths(runs[0], tmp_path) == []
 
 
 def test_disabled_wandb_logs_nothing(tmp_path, monkeypatch):
