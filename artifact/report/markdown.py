@@ -197,7 +197,7 @@ def _header(r: Report) -> list[str]:
 
 def _made_on(records: list[dict[str, Any]]) -> str:
     """Which CPUs and numerics pins made the folder's steps (from their records), and what that means for a rerun."""
-    # (cpu, pin, steps): records of one CPU type and pin count together, named by the most detailed record
+    # [cpu, pin, steps]: records of one CPU type and pin count together, named by the most detailed record
     # (records from before the design was recorded name the model and features only).
     groups: list[list[Any]] = []
     # The report step is left out: it computes the tables from the files, which round alike on every CPU
@@ -206,20 +206,16 @@ def _made_on(records: list[dict[str, Any]]) -> str:
         machine = rec.get("machine") or {}
         cpu = machine.get("cpu") or {}
         pin = (machine.get("numerics") or {}).get("pin")
-        group = next((g for g in groups if g[1] == pin and bool(g[0]) == bool(cpu)
-                      and (not cpu or same_cpu_type(g[0], cpu))), None)
+        group = next((g for g in groups if g[1] == pin and same_cpu_type(g[0], cpu)), None)
         if group is None:
             groups.append([cpu, pin, 1])
             continue
         group[2] += 1
         if cpu.get("design") and not group[0].get("design"):
             group[0] = cpu
-    made = {f"{cpu_name(cpu)}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'}": n for cpu, pin, n in groups}
-    cpus = [g[0] for g in groups]
-    pins = {g[1] for g in groups}
-    parts = "; ".join(f"{k} ({n} step{'s' if n != 1 else ''})" for k, n in made.items())
-    one_type = all(c and same_cpu_type(c, cpus[0]) for c in cpus)
-    if one_type and len(pins) == 1 and None not in pins:
+    parts = "; ".join(f"{cpu_name(cpu)}, {f'numerics pin `{pin}`' if pin else 'no numerics pin'} "
+                      f"({n} step{'s' if n != 1 else ''})" for cpu, pin, n in groups)
+    if len(groups) == 1 and groups[0][0] and groups[0][1]:
         return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
                 "elsewhere `artifact compare` gives a statistical verdict (README, Numerics).")
     return (f"**Made on**: {parts}. Not every step is known to come from one CPU design under one numerics "
