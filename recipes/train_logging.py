@@ -230,8 +230,11 @@ def wandb_settings(wandb: Any) -> Any:
 def finish_wandb(run: Any, folder: Path) -> None:
     """Finish a run and keep its files free of this machine's paths: wandb's own logs name the run's folder
     absolutely, so they are rewritten relative to `folder`, and the link into wandb's cache is removed."""
-    logs = Path(run.dir).parent / "logs"  # run.dir is <run folder>/files
+    files = getattr(run, "dir", None)  # <run folder>/files; a run object without one has no logs here
     run.finish()
+    if not files:
+        return
+    logs = Path(files).parent / "logs"
     roots = sorted({os.path.abspath(folder), str(Path(folder).resolve())}, key=len, reverse=True)
     for log in logs.iterdir() if logs.is_dir() else ():
         if log.is_symlink():
