@@ -4,7 +4,7 @@ Each step has an id, a JSON configuration, the ids it depends on, the data files
 reads (`inputs`, labelled: safenav_artifact.inputs) and the dotted name of the function
 that runs it. A step's key is the hash of its function, its configuration, the content
 of its input files and its dependencies' keys, so a changed configuration or file reruns
-exactly the steps that read it and those downstream of them. A finished step leaves a
+exactly the steps that read it and those downstream of them (a step's `after` ids only order it). A finished step leaves a
 record (`<out>/steps/<id>.json`: schema, key, configuration, input hashes, seeds, code
 version, seconds, outputs), written atomically after its outputs; a rerun skips steps
 whose record carries the current key, and an interrupted run resumes from there. A step
@@ -62,7 +62,11 @@ class Step:
     config: dict[str, Any]
     """Everything the step's result depends on (JSON); hashed into its key."""
     deps: tuple[str, ...] = ()
-    """Ids of steps whose outputs this one reads."""
+    """Ids of steps whose outputs this one reads: their keys are part of its key, and it reruns when they do."""
+    after: tuple[str, ...] = ()
+    """Ids of steps that must finish first although this one's result does not depend on their keys: a run
+    that starts from another run's shared prefix reads stages that its own configuration fixes already
+    (safenav_recipes.shared_prefix), so the other run's later stages may change without rerunning it."""
     kind: str = "local"
     """"remote" steps may run on a Ray cluster; "local" ones always run here."""
     inputs: tuple[tuple[str, str], ...] = ()
@@ -242,11 +246,11 @@ class Pipeline:
         if len(self.steps) != len(steps):
             raise ValueError("duplicate step ids")
         for s in steps:
-            for d in s.deps:
+            for d in (*s.deps, *s.after):
                 if d not in self.steps:
                     raise ValueError(f"step {s.id} depends on unknown step {d}")
         try:  # up front: the keys and the order below recurse through the dependencies
-            graphlib.TopologicalSorter({s.id: s.deps for s in steps}).prepare()
+            graphlib.TopologicalSorter({s.id: (*s.deps, *s.after) for s in steps}).prepare()
         except graphlib.CycleError as e:
             raise ValueError(f"dependency cycle: {' -> '.join(e.args[1])}") from None
         self.out = Path(out_dir)
@@ -262,7 +266,7 @@ class Pipeline:
         """How many steps depend on each step, directly or not."""
         below: dict[str, set[str]] = {sid: set() for sid in self.steps}
         for sid in reversed(self.order()):  # a step's dependents are all done before it is reached
-            for d in self.steps[sid].deps:
+            for d in (*self.steps[sid].deps, *self.steps[sid].after):
                 below[d] |= below[sid] | {sid}
         return {sid: len(v) for sid, v in below.items()}
 
@@ -386,7 +390,7 @@ class Pipeline:
         def visit(sid: str) -> None:
             if sid in seen:
                 return
-            for d in self.steps[sid].deps:
+            for d in (*self.steps[sid].deps, *self.steps[sid].after):
                 visit(d)
             seen.append(sid)
 
@@ -403,7 +407,8 @@ class Pipeline:
         pool = _make_pool(executor, jobs)
         try:
             while todo or running:
-                ready = [sid for sid in self.order() if sid in todo and all(d in done for d in self.steps[sid].deps)]
+                ready = [sid for sid in self.order()
+                         if sid in todo and all(d in done for d in (*self.steps[sid].deps, *self.steps[sid].after))]
                 # Steps that others wait on go first (trainings before the evaluations of finished
                 # runs), so that the long steps do not end up alone on the critical path.
                 ready.sort(key=lambda sid: -self.dependents[sid])
@@ -427,7 +432,8 @@ class Pipeline:
                     s = self.steps[sid]
                     rec = {
                         "schema": SCHEMA, "id": sid, "key": self.keys[sid], "config": s.config, "deps": list(s.deps),
-                        "inputs": self.digests[sid], "seeds": {k: v for k, v in s.config.items() if "seed" in k},
+                        **({"after": list(s.after)} if s.after else {}), "inputs": self.digests[sid],
+                        "seeds": {k: v for k, v in s.config.items() if "seed" in k},
                         "code_version": version, "machine": machine_of_step, "seconds": round(seconds, 2),
                         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "outputs": outputs,
                     }

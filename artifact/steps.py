@@ -43,13 +43,13 @@ def build_steps(profile: Profile) -> list[Step]:
                 "method": method, "seed": seed, "profile": profile.train_profile, "preset": profile.preset,
                 "learner": profile.learner, "curriculum": None if curriculum == method else curriculum,
                 "robot": profile.robot}, "train")
-            deps: tuple[str, ...] = ()
+            after: tuple[str, ...] = ()
             if method in prefixes:
                 source, stages = prefixes[method]
                 train["prefix"] = {"run": run_name(source, seed), "stages": stages}
-                deps = (f"train/{run_name(source, seed)}",)
-            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, deps=deps, kind="remote",
-                              inputs=files.training(curriculum)))
+                after = (f"train/{run_name(source, seed)}",)  # its stages are fixed by this run's own config
+            steps.append(Step(f"train/{name}", "safenav_artifact.steps:train_step", train, after=after,
+                              kind="remote", inputs=files.training(curriculum)))
             evaluation = without_defaults({
                 "run": name, "model": profile.eval_model, "rooms": list(profile.eval_rooms),
                 "eval_seeds": list(profile.eval_seeds), "episodes": profile.eval_episodes, "robot": profile.robot,
@@ -118,8 +118,9 @@ class _Files:
 
 
 def _shared_prefixes(profile: Profile, files: _Files) -> dict[str, tuple[str, int]]:
-    """method -> (the earlier method whose run it starts from, the stages they share), for each method that
-    shares one or more leading stages with an earlier one (the longest such prefix; the first method on ties)."""
+    """method -> (the earlier method whose run it starts from, the stages they share), for each method of
+    `profile.prefix_methods` that shares leading stages with an earlier one (the longest such prefix; the first
+    method on ties)."""
     from safenav.preset import get_preset
     from safenav_recipes.curriculum import load_curriculum
     from safenav_recipes.learners import learner_overrides
@@ -133,6 +134,8 @@ def _shared_prefixes(profile: Profile, files: _Files) -> dict[str, tuple[str, in
                  for m in profile.methods}
     out = {}
     for i, method in enumerate(profile.methods):
+        if method not in profile.prefix_methods:
+            continue
         shared = [(shared_stages(curricula[m], curricula[method], cfg), -j, m)
                   for j, m in enumerate(profile.methods[:i])]
         best = max(shared, default=(0, 0, None))

@@ -27,7 +27,7 @@ from .errors import InputError
 
 CURRICULA_DIR: Traversable = resources.files(__package__) / "curricula"
 """The shipped curricula (e2e, tol, ft, tol-authors), as package data."""
-METHODS = ("e2e", "tol", "ft", "tol-authors")
+METHODS = ("e2e", "tol", "ft", "tol-authors", "tol-layer0")
 PROFILES: dict[str, float] = {"paper": 1.0, "quick": 0.01}
 """Budget scale per profile."""
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import asdict, replace
+from importlib import resources
 from pathlib import Path
 
 import pytest
@@ -88,13 +89,50 @@ def test_the_pipeline_branches_ft_from_tol_where_the_profile_asks(tmp_path):
     path = tmp_path / "shared.toml"
     path.write_text('base = "authors"\ntrain_seeds = [0, 1]\nshared_prefixes = true\n')
     steps = {s.id: s for s in build_steps(load_profile(path))}
-    assert steps["train/ft-s1"].deps == ("train/tol-s1",)
+    # ordered after ToL's training, not keyed on it: its prefix stages are fixed by its own configuration
+    assert steps["train/ft-s1"].after == ("train/tol-s1",) and steps["train/ft-s1"].deps == ()
     assert steps["train/ft-s1"].config["prefix"] == {"run": "tol-s1", "stages": 2}
-    assert steps["train/tol-s1"].deps == () and "prefix" not in steps["train/e2e-s0"].config
-    assert AUTHORS.shared_prefixes and {s.id: s for s in build_steps(AUTHORS)}["train/ft-s0"].deps == ("train/tol-s0",)
+    # the paper's ToL shares baseEnv with ToL as the authors ran it; tol-layer0 shares intEnv too with it
+    assert steps["train/tol-paper-s0"].config["prefix"] == {"run": "tol-s0", "stages": 1}
+    assert steps["train/tol-layer0-s0"].config["prefix"] == {"run": "tol-paper-s0", "stages": 2}
+    assert steps["train/tol-s1"].after == () and "prefix" not in steps["train/e2e-s0"].config
+    assert AUTHORS.shared_prefixes and {s.id: s for s in build_steps(AUTHORS)}["train/ft-s0"].after == ("train/tol-s0",)
     path.write_text('base = "authors"\ntrain_seeds = [0, 1]\nshared_prefixes = false\n')
     plain = {s.id: s for s in build_steps(load_profile(path))}
-    assert plain["train/ft-s0"].deps == () and "prefix" not in plain["train/ft-s0"].config
+    assert plain["train/ft-s0"].after == () and "prefix" not in plain["train/ft-s0"].config
+
+
+def test_a_list_of_methods_shares_prefixes_for_those_only(tmp_path):
+    from safenav_artifact.profiles import RELEASED, ProfileError, load_profile
+    from safenav_artifact.steps import build_steps
+
+    steps = {s.id: s for s in build_steps(RELEASED)}
+    assert "prefix" not in steps["train/ft-s0"].config and "prefix" not in steps["train/tol-s0"].config
+    assert steps["train/tol-authors-s3"].config["prefix"] == {"run": "ft-s3", "stages": 2}
+    assert steps["train/tol-layer0-s3"].config["prefix"] == {"run": "tol-s3", "stages": 2}
+    path = tmp_path / "bad.toml"
+    path.write_text('base = "released"\nshared_prefixes = ["tol-authors", "e3e"]\n')
+    with pytest.raises(ProfileError, match=r"bad.toml: field 'shared_prefixes': 'e3e' is not one of the methods"):
+        load_profile(path)
+
+
+def test_retraining_the_prefix_source_keeps_the_runs_that_started_from_it(tmp_path):
+    """A run's later stages change (its curriculum file edited): runs that took its prefix keep their keys."""
+    from safenav_artifact.pipeline import Pipeline
+    from safenav_artifact.profiles import load_profile
+    from safenav_artifact.steps import build_steps
+
+    cur = tmp_path / "tol-x.toml"
+    text = (resources.files("safenav_recipes") / "curricula" / "tol-authors.toml").read_text()
+    cur.write_text(text.replace('name = "tol-authors"', 'name = "tol-x"'))
+    prof = tmp_path / "p.toml"
+    prof.write_text('base = "authors"\nmethods = ["tol", "ft"]\ntrain_seeds = [0]\n[curricula]\ntol = "tol-x.toml"\n')
+    before = Pipeline(build_steps(load_profile(prof)), tmp_path / "out")
+    cur.write_text(text.replace('name = "tol-authors"', 'name = "tol-x"').replace("freeze = [0, 1]", "freeze = [0]"))
+    after = Pipeline(build_steps(load_profile(prof)), tmp_path / "out")
+    assert before.keys["train/tol-s0"] != after.keys["train/tol-s0"]
+    assert before.keys["train/ft-s0"] == after.keys["train/ft-s0"]
+    assert before.keys["evaluate/ft-s0"] == after.keys["evaluate/ft-s0"]
 
 
 def test_the_report_says_which_runs_started_from_a_shared_prefix(tmp_path):

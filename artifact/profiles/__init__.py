@@ -13,7 +13,8 @@ A profile file sets the fields of `Profile` (their docstrings below say what eac
     properties = "properties/six.toml"    # a property file (default: the paper's Theta0..Theta4)
     train_seeds = [0, 1]
     [curricula]                           # optional: a method that trains another curriculum
-    tol = "tol-authors"
+    tol = "tol-authors"                   # (a name of the table may be a method of its own: methods =
+                                          # [..., "tol-paper"] with tol-paper = "tol")
 
 Paths are relative to the file that names them. A method given as a file is named by its
 curriculum's `name` (its runs are "<name>-s<seed>"); a room given as a file by its `name`. Every
@@ -90,9 +91,11 @@ class Profile:
     verify_seeds: tuple[int, ...] | None = None
     """The training seeds whose runs are verified (box estimates and realizable states: Table 2, C4, C5), a
     subset of train_seeds; None = every training seed. Evaluation always covers every seed."""
-    shared_prefixes: bool = False
+    shared_prefixes: bool | tuple[str, ...] = False
     """Train the stages that a method's curriculum shares with an earlier method's once: the later run starts
-    from the earlier one's checkpoint at the end of the shared stages (exact: safenav_recipes.shared_prefix)."""
+    from the earlier one's checkpoint at the end of the shared stages (exact: safenav_recipes.shared_prefix).
+    True: every method that can; a list of methods: those only (so that adding a method to a study leaves the
+    runs of the others, and their keys, as they were)."""
     curricula: tuple[tuple[str, str], ...] = ()
     """(method, curriculum) pairs where a method trains another curriculum than its own, e.g. ("tol", "tol-authors")."""
     robot: str | None = None
@@ -104,6 +107,13 @@ class Profile:
     files: tuple[tuple[str, str, str], ...] = field(default=(), compare=False, metadata={"record": False})
     """(kind, name, path) of the study's own files: kind "curriculum", "room", "robot" or "properties". The
     records name them; their content is part of the step keys; their paths are not recorded."""
+
+    @property
+    def prefix_methods(self) -> tuple[str, ...]:
+        """The methods whose runs may start from an earlier method's shared prefix."""
+        if isinstance(self.shared_prefixes, bool):
+            return self.methods if self.shared_prefixes else ()
+        return self.shared_prefixes
 
     @property
     def verified_seeds(self) -> tuple[int, ...]:
@@ -251,7 +261,8 @@ def _scalar_fields(r: _Reader, raw: dict[str, Any]) -> dict[str, Any]:
         "realizable_states": lambda k, v: _int(r, k, v, 1),
         "certify_states": lambda k, v: _int(r, k, v, 0),
         "reference_policies": lambda k, v: _bool(r, k, v),
-        "shared_prefixes": lambda k, v: _bool(r, k, v),
+        "shared_prefixes": lambda k, v: v if isinstance(v, bool) else _list(r, k, v, lambda x: _str(r, k, x),
+                                                                             "method names, or true or false"),
         "verify_seeds": lambda k, v: _seeds(r, k, v),
         "learner": lambda k, v: _choice(r, k, v, LEARNERS),
         "also_evaluate": lambda k, v: () if v == [] else _list(r, k, v, lambda x: _name(r, k, x), "checkpoint names"),
@@ -411,7 +422,9 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
                                  f"{', '.join(REQUIRED)})")
     inherited = {(k, n): p for k, n, p in (base.files if base is not None else ())}
     if "methods" in raw:
-        d["methods"] = _list(r, "methods", raw["methods"], lambda x: _curriculum(r, "methods", x, d),
+        aliases = raw.get("curricula", {}) if isinstance(raw.get("curricula"), dict) else {}
+        d["methods"] = _list(r, "methods", raw["methods"],
+                             lambda x: _name(r, "methods", x) if x in aliases else _curriculum(r, "methods", x, d),
                              "curriculum names or files")
     if "curricula" in raw:
         table = raw["curricula"]
@@ -436,6 +449,11 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
         tuple(d[k]) for k in ("methods", "train_seeds", "eval_rooms", "eval_seeds"))
     d["curricula"] = tuple(tuple(x) for x in d.get("curricula", ()))
     d["also_evaluate"] = _also_evaluate(r, d)
+    if not isinstance(d.get("shared_prefixes", False), bool):
+        outside = [m for m in d["shared_prefixes"] if m not in d["methods"]]
+        if outside:
+            raise r.fail("shared_prefixes", f"{outside[0]!r} is not one of the methods {list(d['methods'])}")
+        d["shared_prefixes"] = tuple(d["shared_prefixes"])
     if d.get("verify_seeds") is not None:
         d["verify_seeds"] = tuple(d["verify_seeds"])
         outside = [s for s in d["verify_seeds"] if s not in d["train_seeds"]]
