@@ -28,6 +28,7 @@ COMMANDS = {
     "compare": "compare",
     "summarize": "summarize",
     "numerics": "numerics",
+    "weights": "weights",
     "show-episode": "show_episode",
 }
 

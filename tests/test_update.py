@@ -248,8 +248,8 @@ def test_tol_authors_curriculum_and_unchanged_shipped_ones(tmp_path):
     get = lambda m: load_curriculum(m, profile="paper", frames_per_batch=6000, n_hidden=2)  # noqa: E731
     tol_a = get("tol-authors")
     assert [(s.room, s.steps, s.freeze, s.freeze_critic) for s in tol_a.stages] == [
-        ("baseEnv", 1_002_000, (), None), ("intEnv", 1_998_000, (), None), ("finalEnv", 3_000_000, (0, 1), True)]
-    assert tol_a.as_dict()["stages"][2]["freeze_critic"] is True
+        ("baseEnv", 1_002_000, (), None), ("intEnv", 1_998_000, (), None), ("finalEnv", 3_000_000, (0, 1), False)]
+    assert tol_a.as_dict()["stages"][2]["freeze_critic"] is False  # their loop breaks after the actor
     for m in ("e2e", "tol", "ft"):  # no new key: their config hashes stay those of the committed runs
         assert all(set(s) == {"room", "steps", "freeze"} for s in get(m).as_dict()["stages"])
     bad = tmp_path / "bad.toml"
