@@ -35,7 +35,8 @@ class _Names(dict):
         return key
 
 
-METHOD_NAMES = _Names({"e2e": "E2E", "tol": "ToL", "ft": "FT"})
+METHOD_NAMES = _Names({"e2e": "E2E", "tol": "ToL", "ft": "FT", "tol-authors": "ToL (authors' code)",
+                       "tol-paper": "ToL (paper's text)", "tol-layer0": "ToL (layer 0 only)"})
 
 
 def method_name(method: str) -> str:

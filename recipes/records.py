@@ -57,6 +57,7 @@ FIELDS: tuple[AddedField, ...] = (
     AddedField("also_evaluate", (), ("profile",), 2),
     AddedField("shared_prefixes", False, ("profile",), 2),
     AddedField("verify_seeds", None, ("profile",), 2),
+    AddedField("variants", (), ("profile",), 2),
 )
 
 

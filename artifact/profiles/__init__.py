@@ -39,6 +39,8 @@ from safenav_recipes.records import without_defaults
 BUILTIN_DIR: Traversable = resources.files(__package__)
 """The built-in profile files (package data)."""
 BUILTIN_ORDER = ("paper", "quick", "paper-normalised", "released", "authors")
+PAPER_METHODS = ("e2e", "tol", "ft")
+"""The paper's three methods, which its claims are about."""
 """The built-in profiles, in the order `--help` lists them."""
 
 
@@ -98,6 +100,10 @@ class Profile:
     runs of the others, and their keys, as they were)."""
     curricula: tuple[tuple[str, str], ...] = ()
     """(method, curriculum) pairs where a method trains another curriculum than its own, e.g. ("tol", "tol-authors")."""
+    variants: tuple[tuple[str, str], ...] = ()
+    """(method, paper method) pairs: a method that is another recipe of one of the paper's methods, e.g.
+    ("tol-layer0", "tol"). The report measures that paper method's claims again with the variant in its place
+    (C2 and the seed lottery for a ToL recipe) and sets its weights against that method's released network."""
     robot: str | None = None
     """The robot (a name under envs/robots/ or a robot folder); None = the preset's own."""
     properties: str | None = None
@@ -434,6 +440,17 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
             if m not in d["methods"]:
                 raise r.fail("curricula", f"{m!r} is not one of the methods {list(d['methods'])}")
         d["curricula"] = tuple((m, _curriculum(r, "curricula", c, d)) for m, c in table.items())
+    if "variants" in raw:
+        table = raw["variants"]
+        if not isinstance(table, dict):
+            raise r.fail("variants", f"must be a table of method = paper method, got {table!r}")
+        for m, paper in table.items():
+            if m not in d["methods"]:
+                raise r.fail("variants", f"{m!r} is not one of the methods {list(d['methods'])}")
+            if paper not in PAPER_METHODS or paper == m:
+                raise r.fail("variants", f"{m} = {paper!r}: a variant names one of the paper's methods "
+                                         f"{list(PAPER_METHODS)} other than itself")
+        d["variants"] = tuple(table.items())
     if "eval_rooms" in raw:
         d["eval_rooms"] = _list(r, "eval_rooms", raw["eval_rooms"], lambda x: _room(r, "eval_rooms", x),
                                 "room names or files")
@@ -443,6 +460,7 @@ def _parse(source: Path | Traversable, folder: Path | None, deep: bool, seen: tu
         d["properties"] = _properties(r, "properties", raw["properties"])
     # A base's curriculum for a method this profile does not train is dropped, and so is its file.
     d["curricula"] = tuple((m, c) for m, c in d.get("curricula", ()) if m in d["methods"])
+    d["variants"] = tuple(tuple(x) for x in d.get("variants", ()) if x[0] in d["methods"])
     own = {**{k: p for k, p in inherited.items() if k not in r.shipped}, **r.files}
     d["files"] = tuple(sorted((k, n, p) for (k, n), p in own.items() if _uses(d, k, n)))
     d["methods"], d["train_seeds"], d["eval_rooms"], d["eval_seeds"] = (

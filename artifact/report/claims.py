@@ -147,13 +147,14 @@ def success_samples(res: FolderResults) -> Samples:
                    labels=("E2E training success (%)",))
 
 
-def collision_samples(res: FolderResults, method: str) -> Samples:
+def collision_samples(res: FolderResults, method: str, rule: str | None = None) -> Samples:
     """C2 (ToL) or C3 (FT): E2E's unseen-room collision rate minus the method's (pp).
 
     Over training seeds where each method has two or more; over the paired evaluation episodes of
-    the one network each where it has one.
+    the one network each where it has one. `rule`: the paper method whose claim is decided (default the
+    method itself; a variant of ToL is decided by C2's rule).
     """
-    if method == "tol":
+    if (rule or method) == "tol":
         paper = paper_unseen_gain("tol", res.unseen)
         decide = lambda iv: directional(iv[0][0], iv[0][1], 0.0 if paper is None else paper)  # noqa: E731
     else:
@@ -206,6 +207,17 @@ def claim_samples(res: FolderResults) -> dict[str, Samples | None]:
         realizable = order_samples(res, "realizable")
         if realizable is not None:
             out["C5"] = realizable
+    return out
+
+
+def variant_claims(res: FolderResults) -> list[dict[str, Any]]:
+    """ToL's claim (C2) again for each of the profile's variants of ToL (other recipes of it), by C2's rule;
+    each claim names its method."""
+    out = []
+    for method, paper_method in res.profile.get("variants", ()):
+        if paper_method == "tol" and {"e2e", method} <= set(res.methods):
+            claim = tol_claim(res, collision_samples(res, method, rule="tol"), method=method)
+            out.append(claim | {"method": method})
     return out
 
 
@@ -296,17 +308,19 @@ def success_claim(res: FolderResults, samples: Samples | None = None) -> dict[st
         "interval above 80 %: confirmed; below: refuted", iv.effect)
 
 
-def tol_claim(res: FolderResults, samples: Samples | None = None) -> dict[str, Any]:
-    """C2: ToL collides less than E2E in the unseen rooms."""
+def tol_claim(res: FolderResults, samples: Samples | None = None, method: str = "tol") -> dict[str, Any]:
+    """C2: ToL collides less than E2E in the unseen rooms (`method`: ToL's recipe measured, default the folder's
+    ToL)."""
     paper = paper_unseen_gain("tol", res.unseen)
     s = samples or collision_samples(res, "tol")
     iv = s.intervals()[0]
     verdict = s.decide([(iv.low, iv.high)])
     paper_s = "-" if paper is None else f"{paper:.1f} pp"
+    name = "ToL" if method == "tol" else f"ToL as {method}"
     return _claim(
-        "C2", "ToL collides less than E2E in the unseen rooms",
+        "C2", f"{name} collides less than E2E in the unseen rooms",
         f"E2E - ToL = {paper_s} (Table 1, mean of the unseen rooms)",
-        f"E2E - ToL = {iv.effect:.1f} pp", [iv.low, iv.high], verdict,
+        f"E2E - {method_name(method)} = {iv.effect:.1f} pp", [iv.low, iv.high], verdict,
         f"interval above 0: confirmed; below the paper's {paper_s}: refuted", iv.effect,
         "; ".join(filter(None, [ONE_SEED_NETWORKS if s.over == "episodes" else "",
                                 _size_note(verdict, iv.high, paper)]))) | {"paper_effect": paper}

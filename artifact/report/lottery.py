@@ -64,7 +64,7 @@ def seed_lottery(res: FolderResults) -> dict[str, Any]:
     rows = []
     n_episodes = 0
     for m in [m for m in res.methods if m != "e2e"]:
-        t = target(m, res.unseen)
+        t = target(dict(res.profile.get("variants", ())).get(m, m), res.unseen)  # a ToL recipe: ToL's target
         pairs = []
         for i, run in zip(res.profile["train_seeds"], res.runs(m), strict=True):
             for j, e2e in zip(res.profile["train_seeds"], res.runs("e2e"), strict=True):

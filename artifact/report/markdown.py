@@ -32,6 +32,7 @@ from .tables import (
     table2,
     table2_readings,
 )
+from .weights import weight_readings, weights_lines
 
 CLAIMS_FILE = "claims.json"
 """tables/claims.json: the claims of one folder, read by the summary across folders."""
@@ -54,6 +55,10 @@ class Report:
     observations: list[str] = field(default_factory=list)
     alongside: dict[str, Any] = field(default_factory=dict)
     """Further checkpoints (profile also_evaluate): their runs and the evaluation claims measured with them."""
+    variants: list[dict[str, Any]] = field(default_factory=list)
+    """ToL's claim measured again for each other recipe of ToL the profile trains (profile `variants`)."""
+    weights: dict[str, Any] = field(default_factory=dict)
+    """What the networks' weights say (report.weights)."""
 
     @property
     def out(self) -> Path:
@@ -77,10 +82,14 @@ def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     reference = measure_reference_claims(res.out, res.unseen, list(res.reference)) if res.reference else []
     lottery = seed_lottery(res)
     alongside = compare_checkpoints(res, claims)
+    variants = claim_rules.variant_claims(res)
+    weights = weight_readings(res)
     write_json(res.out / "tables" / CLAIMS_FILE, {"profile": profile["name"], "claims": _finite(claims),
                                                    "not_measured": missing, "interval": METHOD_SENTENCE,
-                                                   **({"alongside": _finite(alongside)} if alongside else {})})
-    report = Report(res, t1, t2, claims, missing, reference, readings, lottery, alongside=alongside)
+                                                   **({"alongside": _finite(alongside)} if alongside else {}),
+                                                   **({"variants": _finite(variants)} if variants else {})})
+    report = Report(res, t1, t2, claims, missing, reference, readings, lottery, alongside=alongside,
+                    variants=variants, weights=weights)
     report.observations = _observations(res, t2)
     write_text(res.out / "REPORT.md", "\n".join(line for section in SECTIONS for line in section(report)))
     listing = {k: sorted(str(p.relative_to(res.out)) for p in (res.out / k).iterdir() if not p.name.startswith("."))
@@ -304,6 +313,39 @@ def _lottery(r: Report) -> list[str]:
     return lottery_lines(r.lottery, r.out)
 
 
+def _variants(r: Report) -> list[str]:
+    if not r.variants:
+        return []
+    lines = ["## Other recipes of ToL", "",
+             "ToL's claim (C2) measured again with each other ToL recipe this folder trains in ToL's place, by the "
+             "same rule and interval (the recipes' curricula: "
+             + "; ".join(f"{method_name(m)}: {_curriculum_text(r, m)}" for m in [c["method"] for c in r.variants])
+             + ").", "",
+             "| recipe | claim | paper | this reproduction | 95 % CI | verdict |", "|---|---|---|---|---|---|"]
+    for c in r.variants:
+        verdict = f"**{c['verdict']}**" + (f" ({c['note']})" if c["note"] else "")
+        lines.append(f"| {method_name(c['method'])} | {c['claim']} | {c['paper']} | {c['effect']} | "
+                     f"{format_ci(c['ci95'])} | {verdict} |")
+    return lines + [""]
+
+
+def _curriculum_text(r: Report, method: str) -> str:
+    """A method's curriculum, as its runs' config.json holds it: each stage's room and frozen layers."""
+    import json
+
+    from ..layout import ResultsDir
+
+    config = ResultsDir(r.out).run(r.res.runs(method)[0]).config
+    stages = json.loads(config.read_text())["curriculum"]["stages"]
+    return ", ".join(f"{s['room']} " + (f"(layers {'-'.join(map(str, s['freeze']))} frozen"
+                                        + (", critic too)" if s.get("freeze_critic") else ")") if s["freeze"]
+                                        else "(nothing frozen)") for s in stages)
+
+
+def _weights(r: Report) -> list[str]:
+    return weights_lines(r.weights, r.out)
+
+
 def _alongside(r: Report) -> list[str]:
     return alongside_lines(r.alongside, r.profile.get("eval_model", "best"))
 
@@ -348,7 +390,8 @@ def _footer(r: Report) -> list[str]:
             "docs/fidelity.md.", ""]
 
 
-SECTIONS = [_header, _claims, _alongside, _tables, _lottery, _figures, _observations_section, _wall_time, _footer]
+SECTIONS = [_header, _claims, _variants, _alongside, _tables, _lottery, _weights, _figures, _observations_section,
+            _wall_time, _footer]
 """REPORT.md, section by section; a new section is one more function here."""
 
 

@@ -41,6 +41,7 @@ from .data import FolderResults, read_eval_summary, read_metrics, read_stage_roo
 from .figures import save_figure  # noqa: E402
 from .lottery import LOTTERY_FILE, reaches  # noqa: E402
 from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
+from .recipes_summary import recipes_section  # noqa: E402
 from .reference_policies import CLAIMS_FILE as REFERENCE_CLAIMS_FILE  # noqa: E402
 from .statistics import METHOD_SENTENCE  # noqa: E402
 from .summary_crashes import crash_section  # noqa: E402
@@ -228,6 +229,8 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
              "Each claim's effect with its 95 % interval, one row per condition; the paper's value dashed "
              "(hollow: a value without an interval).", "",
              *_lottery_section(root, conds),
+             *recipes_section([(c.folder, c.short) for c in conds if c.finished and not c.reference],
+                              _reference_claims(conds).get("C2")),
              *alongside_summary([(c.short, json.loads((c.folder / "tables" / c.claims_file).read_text()))
                                  for c in conds if c.finished and not c.reference]),
              *crash_section(root, list(dict.fromkeys(c.folder for c in conds)))]
@@ -374,8 +377,9 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
 
 
 def _lottery_methods(lots: list[tuple[Condition, dict[str, Any]]]) -> list[str]:
-    """Every method with pairs in some condition, in order of first appearance."""
-    return list(dict.fromkeys(m for _, doc in lots for m in doc.get("order", doc["methods"])))
+    """Every paper method with pairs in some condition, in order of first appearance (a condition's other ToL
+    recipes are in "Which training made the released ToL")."""
+    return list(dict.fromkeys(m for _, doc in lots for m in doc.get("order", doc["methods"]) if m in ("tol", "ft")))
 
 
 def _share(share: float | None, n: int) -> str:
