@@ -14,7 +14,7 @@ from .preset import PAPER, PRESETS, Preset, get_preset
 from .robots import RobotSpec, robot_names
 from .room import RoomSpec, get_room
 from .spawn import Spawn
-from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, OUTCOME_TIMEOUT, NavWorld
+from .world import OUTCOME_COLLISION, OUTCOME_SUCCESS, NavWorld
 
 
 def positive_int(name: str, value: Any) -> int:
@@ -22,6 +22,10 @@ def positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     return int(value)
+
+
+NO_LIMIT = 2**62
+"""The world's step limit where Gymnasium's TimeLimit wrapper truncates the episodes instead."""
 
 
 def _frames_per_second(preset: Preset) -> int:
@@ -77,6 +81,14 @@ class SafeNavEnv(gym.Env):
 
     {rewards}
 
+    ## Cost
+
+    Every step also has a cost, for safe RL (constrained PPO, Lagrangian methods): `info["cost"]`
+    is 1.0 when the robot touched anything during the step (a wall, a box or a sphere, also a
+    sphere that ends nothing in a preset where spheres stop the robot without ending the episode),
+    else 0.0. `safenav.wrappers.SafetyGymnasiumStep` returns it in Safety-Gymnasium's
+    six-tuple `(obs, reward, cost, terminated, truncated, info)`.
+
     ## Starting State
 
     `reset()` draws the robot's centre from the integer cells of the room's spawn
@@ -92,31 +104,45 @@ class SafeNavEnv(gym.Env):
     1. Termination (success): the robot's collider touches the goal tile.
     2. Termination (collision): the robot touches a wall or a box, or a sphere
        where the preset counts spheres as collisions (see above).
-    3. Truncation: the step limit, `max_steps` (see above), is reached.
+    3. Truncation: the step limit is reached. Made with `gym.make`, the limit is
+       `env.spec.max_episode_steps`, and Gymnasium's `TimeLimit` wrapper truncates: the
+       registered ids hold their preset's limit (above), and `gym.make(id,
+       max_episode_steps=N)` sets another. Made directly, the env truncates itself at
+       `max_steps` (default: the preset's).
 
-    Outcomes are exclusive: a step with a contact that also touches the goal tile ends as
-    a collision (safety first), and a step that succeeds or collides on the step limit
-    ends as that termination, not as a truncation.
+    A step with a contact that also touches the goal tile ends as a collision (safety first).
+    Made directly, a step that succeeds or collides on the step limit ends as that termination,
+    not as a truncation; under `TimeLimit` it is both, as Gymnasium's wrapper rules.
 
     A step after the episode ended, or before the first `reset()`, raises RuntimeError.
 
-    `info` holds: `success`, `collision`, `truncated` (bool, the episode's outcome),
-    `path_length` (m travelled this episode), `shortest_path` (m, the shortest
-    obstacle-aware path from start to goal for a disc of the robot's half-width) and
-    `goal_distance` (m, straight line from the robot's centre to the goal's).
+    `info` holds numpy scalars of fixed types, the same keys after `reset()` and every step:
+    `success`, `collision` (`np.bool_`: how the episode ended; a truncation is the step's
+    `truncated`), `cost` (`np.float32`, above), `path_length` (m travelled this episode),
+    `shortest_path` (m, the shortest obstacle-aware path from start to goal for a disc of the
+    robot's half-width) and `goal_distance` (m, straight line from the robot's centre to the
+    goal's), the last three `np.float64`.
 
     ## Arguments
 
     ```python
     import gymnasium as gym
-    env = gym.make("safenav:SafeNav/FinalEnv-v0", preset="paper", max_steps=None,
-                   lidar="fast", render_mode=None, robot=None)
+    env = gym.make("safenav:SafeNav/FinalEnv-v0", lidar="fast", render_mode=None, robot=None)
+    envs = gym.make_vec("safenav:SafeNav/FinalEnv-v0", num_envs=16)  # one batched world
     ```
+
+    Ids: `SafeNav/<Room>-v0` for the `paper` preset and `SafeNav/<Room><Preset>-v0` for the
+    others ({preset_ids}), one per shipped room, so that each id's `max_episode_steps` is its
+    preset's limit. `gym.make_vec` builds `safenav.vector_env.SafeNavVectorEnv`, all episodes
+    in one world. The `safenav:` prefix imports this package, which registers the ids; without
+    it (and without `import safenav`), Gymnasium answers `NamespaceNotFound`.
 
     - `room`: a shipped room's name (e.g. "finalEnv"), a room file (`*.toml`) or a
       `RoomSpec`; each Gymnasium id fixes a shipped room.
-    - `preset`: a shipped preset's name ({preset_names}) or a `Preset`.
-    - `max_steps`: the step limit, a positive integer; None keeps the preset's.
+    - `preset`: a shipped preset's name ({preset_names}) or a `Preset`; each id fixes its
+      preset, and one whose step limit differs from the id's is refused, naming its ids.
+    - `max_steps`: made directly, the step limit, a positive integer; None keeps the
+      preset's. Under `gym.make`, pass `max_episode_steps=` instead.
     - `robot`: None (the preset's robot, {default_robot}), a shipped robot's name ({robot_names}),
       a robot folder (`safenav.robots`) or a `RobotSpec`: its collider, lidar height and range
       and drives replace the default's.
@@ -145,19 +171,24 @@ class SafeNavEnv(gym.Env):
 
     def __init__(self, room: str | RoomSpec = "finalEnv", preset: str | Preset = "paper",
                  render_mode: str | None = None, lidar: str = "fast", max_steps: int | None = None,
-                 robot: str | RobotSpec | None = None):
+                 robot: str | RobotSpec | None = None, time_limit: int | None = None):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.room = room if isinstance(room, RoomSpec) else get_room(room)
         base = preset if isinstance(preset, Preset) else get_preset(preset)
         base = base if robot is None else base.with_robot(robot)
+        if time_limit is not None:
+            _check_registered_limit(base, time_limit, max_steps)
         self.preset = base if max_steps is None else replace(base, max_steps=positive_int("max_steps", max_steps))
+        self.time_limit = time_limit
+        """Set by the registered ids: Gymnasium's TimeLimit truncates (at `spec.max_episode_steps`), not the env."""
         # What a copy is rebuilt from (see __getstate__); the robot travels inside the preset.
         self._init_args = {"room": self.room, "preset": base, "render_mode": render_mode, "lidar": lidar,
-                           "max_steps": max_steps}
+                           "max_steps": max_steps, "time_limit": time_limit}
         self.metadata = {**type(self).metadata, "render_fps": _frames_per_second(self.preset)}
         self.render_mode = render_mode
-        self.world: NavWorld | None = NavWorld([self.room], self.preset, lidar=lidar)
+        world_preset = self.preset if time_limit is None else replace(self.preset, max_steps=NO_LIMIT)
+        self.world: NavWorld | None = NavWorld([self.room], world_preset, lidar=lidar)
         lo, hi = self.preset.sensor.obs_bounds()
         self.observation_space = gym.spaces.Box(np.array(lo, np.float32), np.array(hi, np.float32))
         self.action_space = gym.spaces.Discrete(self.preset.n_actions)
@@ -201,15 +232,7 @@ class SafeNavEnv(gym.Env):
         self.spec = state["spec"]
 
     def _info(self) -> dict[str, Any]:
-        w = self.world
-        return {
-            "success": bool(w.outcome[0] == OUTCOME_SUCCESS),
-            "collision": bool(w.outcome[0] == OUTCOME_COLLISION),
-            "truncated": bool(w.outcome[0] == OUTCOME_TIMEOUT),
-            "path_length": float(w.path_length[0]),
-            "shortest_path": float(w.shortest_path[0]),
-            "goal_distance": float(w.goal_distance[0]),
-        }
+        return world_info(self.world, 0)
 
     def render(self):
         world = self._open_world()
@@ -221,6 +244,37 @@ class SafeNavEnv(gym.Env):
         return draw_room(self.room, pose=world.pose[0], goal=world.goal[0],
                          beams=(world.beam_angles, dist[0]), max_range=self.preset.sensor.max_range,
                          robot=world.robot)
+
+
+def world_info(world: NavWorld, k: int) -> dict[str, Any]:
+    """Slot k's `info`: numpy scalars of fixed types (what TorchRL's info readers and vector envs expect)."""
+    return {
+        "success": np.bool_(world.outcome[k] == OUTCOME_SUCCESS),
+        "collision": np.bool_(world.outcome[k] == OUTCOME_COLLISION),
+        "cost": np.float32(world.cost[k]),
+        "path_length": np.float64(world.path_length[k]),
+        "shortest_path": np.float64(world.shortest_path[k]),
+        "goal_distance": np.float64(world.goal_distance[k]),
+    }
+
+
+def preset_gym_id(room: str, preset: str) -> str:
+    """The Gymnasium id of a shipped room in a shipped preset, e.g. ("finalEnv", "released") ->
+    "SafeNav/FinalEnvReleased-v0" ("paper": "SafeNav/FinalEnv-v0")."""
+    suffix = "" if preset == "paper" else "".join(part.capitalize() for part in preset.split("-"))
+    return f"SafeNav/{room[0].upper()}{room[1:]}{suffix}-v0"
+
+
+def _check_registered_limit(preset: Preset, time_limit: int, max_steps: int | None) -> None:
+    """Under a registered id, the preset's step limit must be the id's (so that the spec tells the truth)."""
+    if max_steps is not None:
+        raise ValueError(f"max_steps={max_steps!r}: under gym.make the step limit is Gymnasium's; pass "
+                         f"max_episode_steps={max_steps!r} to gym.make instead")
+    if preset.max_steps != time_limit:
+        ids = [preset_gym_id("finalEnv", p.name) for p in PRESETS.values() if p.max_steps == preset.max_steps]
+        hint = f"its ids are like {ids[0]}" if ids else "make the env directly, SafeNavEnv(preset=...)"
+        raise ValueError(f"preset {preset.name!r} limits episodes to {preset.max_steps} steps and this id to "
+                         f"{time_limit}, so the id's spec would be wrong: {hint}")
 
 
 # -- the preset-dependent parts of the class docstring, written from the presets themselves ---------
@@ -293,6 +347,7 @@ SafeNavEnv.__doc__ = SafeNavEnv.__doc__.format(
     n_actions=" or ".join(sorted({str(p.n_actions) for p in PRESETS.values()})),
     obs_size=" or ".join(sorted({str(p.sensor.obs_size) for p in PRESETS.values()})),
     preset_names=", ".join(f"`{name}`" for name in PRESETS),
+    preset_ids=", ".join(f"`{preset_gym_id('finalEnv', name)}`" for name in PRESETS),
     actions=_presets_doc(_doc_actions),
     observations=_presets_doc(_doc_observations),
     rewards=_presets_doc(_doc_rewards, sep="\n"),

@@ -37,6 +37,9 @@ class StepResult:
     reward: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    cost: np.ndarray
+    """float32: 1 where the robot touched anything during the step (a wall, a box, or a sphere, also where
+    spheres end nothing), else 0: the per-step cost of safe RL."""
 
 
 class NavWorld:
@@ -85,6 +88,7 @@ class NavWorld:
         self.goal_distance = np.zeros(n)
         self.outcome = np.zeros(n, np.int8)
         self.needs_reset = np.ones(n, bool)
+        self.cost = np.zeros(n, np.float32)  # the last step's cost (StepResult.cost); 0 after a reset
         self.parked = np.zeros(n, bool)  # slots left out of stepping until their next reset (see park)
         self.obs = np.zeros((n, sensor.obs_size), np.float32)  # the latest observation of every slot
         # The joint velocity targets PhysX holds (float32, as it stores them), so that a step sets only
@@ -129,10 +133,16 @@ class NavWorld:
             self.path_length[k] = 0.0
             self.outcome[k] = OUTCOME_NONE
             self.needs_reset[k] = False
+            self.cost[k] = 0.0
             self.parked[k] = False
             if self._paths is not None:
                 self.shortest_path[k] = self._paths[self.rooms[k].name].length(qpos[:2], spawn.goal)
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
+
+    def end_episodes(self, slots: np.ndarray) -> None:
+        """End the running episodes of `slots` where something outside the world ends them (a vector env's
+        step limit): they need a reset before they step again, and can be parked."""
+        self.needs_reset[np.asarray(slots, np.int64)] = True
 
     def park(self, slots: np.ndarray) -> None:
         """Stop the robots of `slots` (whose episodes have ended) and leave them out of stepping and
@@ -234,9 +244,12 @@ class NavWorld:
         step_length = np.hypot(*(self.pose[:, :2] - old_xy).T)
 
         collision = np.zeros(self.n, bool)
+        contact = np.zeros(self.n, bool)
         for k, sphere in self.scene.contacts():
+            contact[k] = True
             if not sphere or self.preset.spheres_end_episode:
                 collision[k] = True
+        self.cost = (contact & ~self.parked).astype(np.float32)
 
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
@@ -246,7 +259,7 @@ class NavWorld:
                 self._half_length, self._half_width, collision, self.parked, step_length, old_distance,
                 self.goal_distance, *self._reward_terms, self.steps, self.path_length, self.outcome,
                 self.needs_reset, reward, terminated, truncated)
-        return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated)
+        return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated, self.cost.copy())
 
     # -- sensing --------------------------------------------------------------
 

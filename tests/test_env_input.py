@@ -16,6 +16,7 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 
+import safenav
 from safenav.gym_env import SafeNavEnv
 from safenav.preset import DEFAULT_ROBOT, PAPER, PRESETS, RELEASED
 from safenav.robots import load_robot
@@ -150,10 +151,10 @@ def test_max_steps_must_be_a_positive_integer(bad):
 
 
 def test_a_valid_max_steps_truncates_there():
-    env = gym.make("SafeNav/BaseEnv-v0", max_steps=np.int64(3))
-    env.reset(seed=0, options={"spawn": Spawn(robot=(0.0, 0.0, 0.0), goal=(-20.0, 0.0))})
-    ends = [env.step(PAPER.action_index("turn_left"))[3] for _ in range(3)]
-    assert ends == [False, False, True]
+    for env in (SafeNavEnv("baseEnv", max_steps=np.int64(3)), gym.make("SafeNav/BaseEnv-v0", max_episode_steps=3)):
+        env.reset(seed=0, options={"spawn": Spawn(robot=(0.0, 0.0, 0.0), goal=(-20.0, 0.0))})
+        ends = [env.step(PAPER.action_index("turn_left"))[3] for _ in range(3)]
+        assert ends == [False, False, True]
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
@@ -265,7 +266,7 @@ def test_a_copy_rebuilds_the_env_and_continues_its_random_stream(tmp_path, how):
 
 
 def test_a_wrapped_env_pickles_with_its_spec():
-    env = gym.make("SafeNav/IntEnv-v0", max_steps=20)
+    env = gym.make("SafeNav/IntEnv-v0", max_episode_steps=20)
     env.reset(seed=2)
     clone = pickle.loads(pickle.dumps(env))
     assert clone.spec.id == "SafeNav/IntEnv-v0" and clone.unwrapped.spec == env.unwrapped.spec
@@ -314,7 +315,7 @@ def test_the_docstring_states_what_the_env_does(name):
     p = env.preset
     assert env.metadata["render_fps"] == {"paper": 10, "released": 50}.get(name, round(1 / p.control_period))
     assert f"{env.metadata['render_fps']} for `{name}`" in doc
-    assert gym.make("SafeNav/BaseEnv-v0", preset=name).metadata["render_fps"] == env.metadata["render_fps"]
+    assert gym.make(safenav.gym_id("baseEnv", name)).metadata["render_fps"] == env.metadata["render_fps"]
     # Rewards line: reach, crash, progress reward per metre and the step limit.
     m = re.search(rf"- `{name}`: reach (\S+), crash (\S+), progress = (\S+) per metre .* step limit (\d+) steps", doc)
     reach, crash, psi, limit = float(m[1]), float(m[2]), float(m[3]), int(m[4])

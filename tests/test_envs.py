@@ -35,7 +35,7 @@ def test_torchrl_checker_passes(room):
 
 
 def test_released_preset_passes_both_checkers():
-    check_env(gym.make("SafeNav/EnvTest1-v0", preset="released").unwrapped, skip_render_check=True)
+    check_env(gym.make("SafeNav/EnvTest1Released-v0").unwrapped, skip_render_check=True)
     check_env_specs(SafeNavBatchEnv("envTest1", num_envs=2, preset="released"), seed=0)
 
 
@@ -90,7 +90,8 @@ def test_a_sphere_is_a_collision_in_paper_but_not_in_released():
             _, _, terminated, _, info = env.step(forward)
             if terminated:
                 break
-        assert info["collision"] is ends
+        assert info["collision"] == ends and isinstance(info["collision"], np.bool_)
+        assert info["cost"] == 1.0  # a contact costs, whether or not it ends the episode
         # Either way the sphere stops the robot physically.
         assert env.world.pose[0, 0] < sphere.center[0] - sphere.radius
 

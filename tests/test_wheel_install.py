@@ -97,7 +97,7 @@ from safenav.robots import load_robot
 from safenav_recipes.authors import load_authors_actor
 from safenav_recipes.curriculum import load_curriculum
 from safenav_recipes.verification import load_properties
-env = gym.make("safenav:SafeNav/EnvTest2-v0", preset="released")
+env = gym.make("safenav:SafeNav/EnvTest2Released-v0")
 obs, _ = env.reset(seed=0)
 obs, *_ = env.step(0)
 actor, meta = load_authors_actor("authors:tol")

@@ -56,7 +56,9 @@ class ReferenceWorld(NavWorld):
         self.steps += live
         self.path_length += np.hypot(*(self.pose[:, :2] - old_xy).T)
         collision = np.zeros(self.n, bool)
+        cost = np.zeros(self.n, np.float32)
         for k, sphere in self.scene.contacts():
+            cost[k] = live[k]
             if not sphere or self.preset.spheres_end_episode:
                 collision[k] = True
         collision &= live
@@ -74,7 +76,7 @@ class ReferenceWorld(NavWorld):
         self.outcome = np.where(success, OUTCOME_SUCCESS, np.where(
             collision, OUTCOME_COLLISION, np.where(truncated, OUTCOME_TIMEOUT, OUTCOME_NONE))).astype(np.int8)
         self.needs_reset |= terminated | truncated
-        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated)
+        return StepResult(self.observe(live_slots).copy(), reward.astype(np.float32), terminated, truncated, cost)
 
     def _touches_goal(self) -> np.ndarray:
         d = self.goal - self.pose[:, :2]
@@ -135,7 +137,7 @@ def _twins(rooms, preset, steps, seed, sticky, park_every=0, spawns=None, first=
         a = np.where(actions.random(n) < sticky, prev, actions.integers(worlds[0].preset.n_actions, size=n))
         prev = a
         out = [w.step(a) for w in worlds]
-        for f in ("obs", "reward", "terminated", "truncated"):
+        for f in ("obs", "reward", "terminated", "truncated", "cost"):
             assert np.array_equal(getattr(out[0], f), getattr(out[1], f)), f"{f} differs at step {t}"
         for k in STATE:
             assert np.array_equal(getattr(worlds[0], k), getattr(worlds[1], k)), f"{k} differs at step {t}"

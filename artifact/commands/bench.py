@@ -1,4 +1,4 @@
-"""`artifact bench {env,train,evaluate,verify}`: the artifact's speed goals, measured on this machine.
+"""`artifact bench {env,vector,train,evaluate,verify}`: the artifact's speed goals, measured on this machine.
 
 Each benchmark lives in safenav_artifact.benchmarks.<name> with `add_arguments(parser)`
 and `run(args) -> dict`; this command prints the dict (as JSON with --json).
@@ -10,7 +10,7 @@ import argparse
 import importlib
 import json
 
-BENCHMARKS = ("env", "train", "evaluate", "verify")
+BENCHMARKS = ("env", "vector", "train", "evaluate", "verify")
 
 
 def add_parser(sub, name: str) -> None:

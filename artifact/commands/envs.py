@@ -44,7 +44,7 @@ def _list(args: argparse.Namespace) -> int:
         print(json.dumps(safenav.GYM_IDS))
     else:
         for gid, room in safenav.GYM_IDS.items():
-            print(f"{gid:<26} {room}")
+            print(f"{gid:<36} {room:<10} {safenav.PRESET_OF[gid]}")
     return 0
 
 
@@ -57,10 +57,15 @@ def _check(args: argparse.Namespace) -> int:
     from safenav.torchrl_env import SafeNavBatchEnv
 
     results = {}
+    from safenav.preset import get_preset
+
+    get_preset(args.preset)  # an unknown preset: exit 2, naming the known ones
     for gid, room in safenav.GYM_IDS.items():
+        if safenav.PRESET_OF[gid] != args.preset:
+            continue
         errors = []
         try:
-            check_env(gym.make(gid, preset=args.preset).unwrapped, skip_render_check=True)
+            check_env(gym.make(gid).unwrapped, skip_render_check=True)
         except Exception as e:  # report every failing room, not only the first
             errors.append(f"gymnasium: {type(e).__name__}: {e}")
         try:
@@ -69,7 +74,7 @@ def _check(args: argparse.Namespace) -> int:
             errors.append(f"torchrl: {type(e).__name__}: {e}")
         results[gid] = errors
         if not args.json:
-            print(f"{gid:<26} {'ok' if not errors else 'FAILED: ' + '; '.join(errors)}", flush=True)
+            print(f"{gid:<36} {'ok' if not errors else 'FAILED: ' + '; '.join(errors)}", flush=True)
     if args.json:
         print(json.dumps({k: {"ok": not v, "errors": v} for k, v in results.items()}))
     return 0 if all(not v for v in results.values()) else 1

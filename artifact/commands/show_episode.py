@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise BadInput(f"--size must be at least 64 pixels, got {args.size}")
     if args.fps is not None and not args.fps > 0:
         raise BadInput(f"--fps must be positive, got {args.fps}")
+    from safenav.video import write_video
     from safenav_recipes.run_lock import check_out_file
 
     check_out_file(args.out)
@@ -113,34 +114,3 @@ def episode_frames(args: argparse.Namespace):
     return frames, fps, got.row
 
 
-def write_video(frames: list, out: Path, fps: float) -> None:
-    """GIF with Pillow, MP4 with imageio's ffmpeg (H.264); a file appears only once it is complete."""
-    import os
-    import tempfile
-
-    # The temporary file keeps the suffix: ffmpeg picks the container by it.
-    fd, name = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix, dir=out.parent if str(out.parent) else ".")
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        if out.suffix.lower() == ".gif":
-            from PIL import Image
-
-            images = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.MEDIANCUT) for f in frames]
-            # GIF counts time in hundredths of a second; one frame lasts 1/fps of a second.
-            images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
-                           duration=max(20, round(1000 / fps)), optimize=True, disposal=1)
-        else:
-            import imageio.v2 as imageio
-
-            # H.264 in yuv420p (imageio's default pixel format): plays in browsers and on GitHub.
-            with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                    macro_block_size=8) as writer:
-                for f in frames:
-                    writer.append_data(f)
-        umask = os.umask(0)
-        os.umask(umask)
-        tmp.chmod(0o666 & ~umask)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
