@@ -1,8 +1,12 @@
 """Presets: what the robot senses, what its actions do, how it is rewarded.
 
 A preset is the single place where beam angles, observation order, the action
-table and the reward live. The environment, the network sizes and the property
-compiler of the verification module all read it; nothing re-derives them.
+table, the reward, the episode cap, the spheres rule and the network size live. The
+environment, the networks and the property compiler of the verification module all
+read it; nothing re-derives them. Presets are data: one TOML file each in
+`envs/presets/` (`paper.toml` documents every field), validated on load by
+`load_preset`, whose errors name the file and the field. A file may start from
+another (`base = "paper"`) and set only what differs.
 
 Angle convention (everywhere in this project): robot frame, 0 = straight ahead,
 positive = counter-clockwise seen from above, i.e. towards the robot's LEFT.
@@ -11,8 +15,12 @@ positive = counter-clockwise seen from above, i.e. towards the robot's LEFT.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field, replace
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
+from typing import Any
 
 from .errors import InputError
 from .robots import RobotSpec, load_robot
@@ -173,112 +181,193 @@ class Preset:
         raise KeyError(f"preset {self.name!r} has no action {name!r}")
 
 
-def _paper_beams() -> tuple[float, ...]:
-    # 51 beams evenly over 360 deg, beam 0 straight ahead, counter-clockwise.
-    # Beam i points at i * 360/51 deg, so beams 9..18 span 63.5..127.1 deg:
-    # the robot's left, which makes the paper's Theta0 indices x9..x18 "left".
-    return tuple(i * 360.0 / 51 for i in range(51))
-
-
-def _released_beams() -> tuple[float, ...]:
-    # The build's ML-Agents ordering: front, then right/left pairs 22.5 deg apart,
-    # the last two both straight back.
-    angles = [0.0]
-    for k in range(1, 9):
-        angles += [-22.5 * k, 22.5 * k]
-    angles[-2] = -180.0
-    angles[-1] = 180.0
-    return tuple(angles)
-
-
 DEFAULT_ROBOT = "rb_kairos"
 """The robot the shipped presets name: the paper's RB-Kairos (envs/robots/rb_kairos/)."""
 
-
-def _lidar(robot: RobotSpec, beam_angles_deg: tuple[float, ...], **readout) -> SensorLayout:
-    """`robot`'s planar lidar (its beam length), read out with these beams and `readout`'s encoding."""
-    return SensorLayout(beam_angles_deg=beam_angles_deg, max_range=robot.lidar_range, **readout)
+PRESETS_DIR: Traversable = resources.files(__package__) / "presets"
+"""The shipped preset files, as package data."""
 
 
-_ROBOT = load_robot(DEFAULT_ROBOT)
+class PresetFileError(InputError):
+    """A preset file that cannot be used; the message names the file and the field."""
 
 
-FREE_DIAGONAL = 48.0 * math.sqrt(2.0)
-"""Diagonal (m) of the rooms' free 48 x 48 m floor inside the walls: the longest robot-goal distance."""
+_TOP = {"base", "name", "description", "robot", "control_period", "physics_substeps", "max_steps",
+        "spheres_end_episode", "hidden_layers", "sensor", "actions", "reward"}
+_SENSOR = {"beams", "values_per_beam", "goal_angle_encoding", "goal_first", "goal_distance_scale",
+           "goal_distance_max"}
+_ACTION = {"name", "forward", "left", "turn_deg"}
+_REWARD = {"crash", "reach", "progress_scale", "progress_unit"}
 
-# The paper gives no speeds: ours are a brisk indoor speed, under the robot's top speed (3 m/s).
-_LINEAR = 2.0  # m/s
-_ANGULAR = math.radians(90.0)  # rad/s
 
-PAPER = Preset(
-    name="paper",
-    # Goal distance over the room's free diagonal.
-    sensor=_lidar(_ROBOT, _paper_beams(), values_per_beam=1, goal_angle_encoding="unit",
-                  goal_distance_scale=FREE_DIAGONAL),
-    # Order chosen so the paper's Theta0 "[y3,y4] < [y0,y1,y2]" reads: when an
-    # obstacle is on the left, strafe-left and turn-left lose to forward,
-    # strafe-right and turn-right. Backward is output 5, free in every property.
-    actions=(
-        Action("forward", forward=_LINEAR),
-        Action("strafe_right", left=-_LINEAR),
-        Action("turn_right", turn=-_ANGULAR),
-        Action("strafe_left", left=_LINEAR),
-        Action("turn_left", turn=_ANGULAR),
-        Action("backward", forward=-_LINEAR),
-    ),
-    reward=Reward(crash=-100.0, reach=300.0, progress_scale=10.0),
-    control_period=0.1,
-    physics_substeps=2,
-    max_steps=1000,
-    spheres_end_episode=True,
-    hidden_layers=(64, 64, 64),
-    robot=_ROBOT,
-    notes="Paper text: 51 beams/360 deg, 53 inputs in [0,1], 3x64 tanh, -100/+300/10 per metre.",
-)
-# The paper's psi (d_{t-1} - d_t), psi = 10, names no unit for d. `paper` reads it per metre (the
-# default: the committed results/paper and results/quick were trained with it); `paper-normalised`
-# reads d as the normalised distance input, as the authors' code does. Nothing else differs.
-PAPER_NORMALISED = replace(
-    PAPER,
-    name="paper-normalised",
-    reward=replace(PAPER.reward, progress_unit="normalised"),
-    notes="The paper preset with psi x the change of distance / 67.9 m (its normalised input): 0.147 per metre.",
-)
+def _merged(path: Path | Traversable, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The file's table over its base's, table by table (`actions` replaced whole)."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise PresetFileError(f"{path}: cannot read the preset file: {e}") from None
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise PresetFileError(f"{path}: base must be a preset's name or file, got {base!r}")
+    base_path = _preset_file(base, relative_to=path)
+    if str(base_path) in seen:
+        raise PresetFileError(f"{path}: base {base!r} leads back to itself")
+    merged = _merged(base_path, (*seen, str(path)))
+    for key, value in data.items():
+        merged[key] = {**merged[key], **value} if key in ("sensor", "reward") and key in merged \
+            and isinstance(value, dict) else value
+    return merged
 
-RELEASED = Preset(
-    name="released",
-    # The build does not clip distance / 25 (Vector2.Distance of the scaled positions): its upper
-    # limit is the free 48 x 48 m room's diagonal, which no robot-goal pair reaches.
-    sensor=_lidar(_ROBOT, _released_beams(), values_per_beam=3, goal_angle_encoding="signed",
-                  goal_distance_scale=25.0, goal_distance_max=FREE_DIAGONAL / 25.0),
-    # The build teleports 0.4 m or 1.2 deg per 0.02 s step.
-    actions=(
-        Action("forward", forward=20.0),
-        Action("backward", forward=-20.0),
-        Action("strafe_right", left=-20.0),
-        Action("strafe_left", left=20.0),
-        Action("turn_right", turn=-math.radians(60.0)),
-        Action("turn_left", turn=math.radians(60.0)),
-    ),
-    # The training scripts: 10 x (previous - new observation's distance / 25) = 0.4 per metre.
-    reward=Reward(crash=-30.0, reach=100.0, progress_scale=10.0, progress_unit="normalised"),
-    control_period=0.02,
-    physics_substeps=1,
-    max_steps=1500,
-    spheres_end_episode=False,
-    hidden_layers=(64, 64),
-    robot=_ROBOT,
-    notes="Authors' Unity build and training scripts (see shared/reference).",
-)
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, PAPER_NORMALISED, RELEASED)}
+def parse_preset(data: dict[str, Any], path: Path | Traversable) -> Preset:
+    """A preset from a preset file's (merged) table; every error names `path` and the field."""
+
+    def fail(field_name: str, what: str) -> PresetFileError:
+        return PresetFileError(f"{path}: {field_name}: {what}")
+
+    def unknown(table: dict, known: set[str], where: str) -> None:
+        extra = sorted(set(table) - known)
+        if extra:
+            raise fail(where + extra[0], f"unknown field; known fields: {sorted(known)}")
+
+    def number(table: dict, key: str, where: str, default: float | None = None, positive: bool = False) -> float:
+        value = table.get(key, default)
+        if value is None:
+            raise fail(where + key, "missing")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or (positive and value <= 0):
+            raise fail(where + key, f"must be a {'positive ' if positive else ''}number, got {value!r}")
+        return float(value)
+
+    def whole(key: str) -> int:
+        value = data.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise fail(key, f"must be a positive integer, got {value!r}")
+        return value
+
+    def choice(table: dict, key: str, where: str, options: tuple[str, ...], default: str | None = None) -> str:
+        value = table.get(key, default)
+        if value not in options:
+            raise fail(where + key, f"must be one of {list(options)}, got {value!r}")
+        return value
+
+    def table(key: str) -> dict:
+        value = data.get(key)
+        if not isinstance(value, dict):
+            raise fail(key, "missing table" if value is None else f"must be a table, got {value!r}")
+        return value
+
+    unknown(data, _TOP, "")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise fail("name", f"must be a non-empty string, got {name!r}")
+    robot_name = data.get("robot", DEFAULT_ROBOT)
+    try:
+        robot = load_robot(robot_name if not isinstance(path, Path) or "/" not in str(robot_name)
+                           else path.parent / robot_name)
+    except InputError as e:
+        raise fail("robot", str(e)) from None
+
+    sensor = table("sensor")
+    unknown(sensor, _SENSOR, "sensor.")
+    beams = sensor.get("beams")
+    if isinstance(beams, int) and not isinstance(beams, bool) and beams >= 1:
+        # Evenly over 360 deg, beam 0 straight ahead, counter-clockwise: beam i at i x 360/n deg.
+        angles = tuple(i * 360.0 / beams for i in range(beams))
+    elif isinstance(beams, list) and beams and all(isinstance(a, (int, float)) and not isinstance(a, bool)
+                                                   and -180.0 <= a <= 180.0 for a in beams):
+        angles = tuple(float(a) for a in beams)
+    else:
+        raise fail("sensor.beams", f"must be a beam count or a list of angles in [-180, 180] deg, got {beams!r}")
+    values = sensor.get("values_per_beam")
+    if values not in (1, 3):
+        raise fail("sensor.values_per_beam", f"must be 1 (range) or 3 (wall-hit flag, no-hit flag, range), "
+                                             f"got {values!r}")
+    layout = SensorLayout(
+        beam_angles_deg=angles, max_range=robot.lidar_range, values_per_beam=values,
+        goal_angle_encoding=choice(sensor, "goal_angle_encoding", "sensor.", ("unit", "signed")),
+        goal_distance_scale=number(sensor, "goal_distance_scale", "sensor.", positive=True),
+        goal_distance_max=number(sensor, "goal_distance_max", "sensor.", 1.0, positive=True),
+        goal_first=choice(sensor, "goal_first", "sensor.", ("angle", "distance"), "angle"))
+
+    actions = data.get("actions")
+    if not isinstance(actions, list) or not actions:
+        raise fail("actions", "must be a list of [[actions]] tables, at least one")
+    table_of_actions = []
+    for i, a in enumerate(actions):
+        where = f"actions[{i}]."
+        if not isinstance(a, dict):
+            raise fail(f"actions[{i}]", f"must be a table, got {a!r}")
+        unknown(a, _ACTION, where)
+        if not isinstance(a.get("name"), str) or not a["name"]:
+            raise fail(where + "name", f"must be a non-empty string, got {a.get('name')!r}")
+        table_of_actions.append(Action(a["name"], forward=number(a, "forward", where, 0.0),
+                                       left=number(a, "left", where, 0.0),
+                                       turn=math.radians(number(a, "turn_deg", where, 0.0))))
+    names = [a.name for a in table_of_actions]
+    if len(set(names)) != len(names):
+        raise fail("actions", f"names must differ, got {names}")
+
+    reward = table("reward")
+    unknown(reward, _REWARD, "reward.")
+    terms = Reward(crash=number(reward, "crash", "reward."), reach=number(reward, "reach", "reward."),
+                   progress_scale=number(reward, "progress_scale", "reward."),
+                   progress_unit=choice(reward, "progress_unit", "reward.", PROGRESS_UNITS, "metre"))
+
+    spheres = data.get("spheres_end_episode")
+    if not isinstance(spheres, bool):
+        raise fail("spheres_end_episode", f"must be true or false, got {spheres!r}")
+    hidden = data.get("hidden_layers")
+    if not isinstance(hidden, list) or not hidden or not all(
+            isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden):
+        raise fail("hidden_layers", f"must be a list of positive integers, got {hidden!r}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise fail("description", f"must be a string, got {description!r}")
+    return Preset(name=name, sensor=layout, actions=tuple(table_of_actions), reward=terms,
+                  control_period=number(data, "control_period", "", positive=True),
+                  physics_substeps=whole("physics_substeps"), max_steps=whole("max_steps"),
+                  spheres_end_episode=spheres, hidden_layers=tuple(hidden), robot=robot, notes=description)
+
+
+def _preset_file(name: str, relative_to: Path | Traversable | None = None) -> Path | Traversable:
+    """A shipped preset's file by name, or a preset file's path (relative to the file naming it)."""
+    if name.endswith(".toml"):
+        path = Path(name)
+        if not path.is_absolute() and isinstance(relative_to, Path):
+            path = relative_to.parent / path
+        if not path.is_file():
+            raise PresetFileError(f"{path}: no such preset file")
+        return path
+    shipped = PRESETS_DIR / f"{name}.toml"
+    if not shipped.is_file():
+        raise InputError(f"unknown preset {name!r}; known presets: {preset_names()}")
+    return shipped
+
+
+def preset_names() -> list[str]:
+    """The shipped presets' names (their files in envs/presets/)."""
+    return sorted(f.name[:-5] for f in PRESETS_DIR.iterdir() if f.name.endswith(".toml"))
+
+
+def load_preset(preset: str | Path) -> Preset:
+    """A shipped preset by name, or any preset file by path; a PresetFileError names the file and the field."""
+    path = _preset_file(str(preset))
+    spec = parse_preset(_merged(path), path)
+    if isinstance(preset, str) and not preset.endswith(".toml") and spec.name != preset:
+        raise PresetFileError(f"{path}: name: must be the file's name {preset!r}, got {spec.name!r}")
+    return spec
+
+
+PRESETS: dict[str, Preset] = {name: load_preset(name) for name in preset_names()}
+"""The shipped presets by name."""
+PAPER, RELEASED = PRESETS["paper"], PRESETS["released"]
 
 
 def get_preset(name: str, robot: str | Path | RobotSpec | None = None) -> Preset:
-    """The preset called `name`, on its own robot or on `robot` (a name or a robot folder); a clear error
-    names the known presets."""
-    try:
-        preset = PRESETS[name]
-    except KeyError:
-        raise InputError(f"unknown preset {name!r}; known presets: {sorted(PRESETS)}") from None
+    """The preset called `name` (a shipped preset, or a preset file's path), on its own robot or on `robot`
+    (a name or a robot folder); an unknown name is an error that lists the shipped presets."""
+    preset = PRESETS[name] if name in PRESETS else load_preset(name)
     return preset if robot is None else preset.with_robot(robot)

@@ -17,6 +17,7 @@ import numpy as np
 
 from .lidar import HIT_NONE, HIT_WALL, BeamDirections, LidarCaster, physx_scan
 from .preset import Preset
+from .reward import step_reward
 from .robots import RobotSpec
 from .room import RoomSpec
 from .scene import RoomScene
@@ -100,12 +101,7 @@ class NavWorld:
         self._set_index = np.zeros(3 * n, np.int64)
         self._set_value = np.zeros(3 * n, np.float32)
         self._all_slots = np.arange(n)
-        r = preset.reward
-        # The reward's constants as `_settle` takes them; the metre's divisor 1 leaves the change of
-        # distance exactly as it is.
-        self._reward_terms = (float(r.progress_scale),
-                              1.0 if r.progress_unit == "metre" else float(sensor.goal_distance_scale),
-                              float(r.reach), float(r.crash), int(preset.max_steps))
+        self._max_steps = int(preset.max_steps)
 
     def _make_scene(self, rooms: list[RoomSpec], timestep: float, beam_range: float) -> RoomScene:
         """The SAPIEN scene of the world's slots (a study of other physics builds its own here)."""
@@ -253,12 +249,12 @@ class NavWorld:
 
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
-        reward = np.empty(self.n, np.float32)
         terminated, truncated = np.empty(self.n, bool), np.empty(self.n, bool)
         _settle(self.pose, self.goal, self._goal_half, np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2]),
-                self._half_length, self._half_width, collision, self.parked, step_length, old_distance,
-                self.goal_distance, *self._reward_terms, self.steps, self.path_length, self.outcome,
-                self.needs_reset, reward, terminated, truncated)
+                self._half_length, self._half_width, collision, self.parked, step_length, self._max_steps,
+                self.steps, self.path_length, self.outcome, self.needs_reset, terminated, truncated)
+        reward = step_reward(self.preset, self.outcome == OUTCOME_SUCCESS, self.outcome == OUTCOME_COLLISION,
+                             old_distance, self.goal_distance)
         return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated, self.cost.copy())
 
     # -- sensing --------------------------------------------------------------
@@ -369,13 +365,13 @@ def _plan_drives(actions, twist, cos_yaw, sin_yaw, parked, needs_reset, drive, d
 
 @numba.njit(cache=True)
 def _settle(pose, goal, goal_half, cos_yaw, sin_yaw, half_length, half_width, collision, parked, step_length,
-            old_distance, distance, progress_scale, progress_unit, reach, crash, max_steps,
-            steps, path_length, outcome, needs_reset, reward, terminated, truncated):  # pragma: no cover (compiled)
-    """A step's bookkeeping after PhysX, slot by slot: goal contact, outcome, reward (into the last
-    nine arrays, the first four of them updated in place).
+            max_steps, steps, path_length, outcome, needs_reset, terminated, truncated):  # pragma: no cover
+    """A step's bookkeeping after PhysX, slot by slot: goal contact and outcome (steps, path_length,
+    outcome and needs_reset updated in place; terminated and truncated written). The reward is
+    `safenav.reward.step_reward`'s, from the outcome.
 
     Plain IEEE arithmetic in the order numpy would do it (no fast-math, so no fused or reordered
-    operations); the transcendental functions (cos, sin, hypot) are numpy's, passed in.
+    operations); the transcendental functions (cos, sin) are numpy's, passed in.
     """
     for k in range(pose.shape[0]):
         alive = not parked[k]
@@ -393,12 +389,6 @@ def _settle(pose, goal, goal_half, cos_yaw, sin_yaw, half_length, half_width, co
                      or abs(dx * cs + dy * sn) > half_length + gx * c + gy * s
                      or abs(-dx * sn + dy * cs) > half_width + gx * s + gy * c)
         success = not separated and not hit and alive
-        if success:
-            reward[k] = reach
-        elif hit:
-            reward[k] = crash
-        else:  # the change of distance, unclipped (the build's reward does not clip it either)
-            reward[k] = progress_scale * ((old_distance[k] - distance[k]) / progress_unit)
         terminated[k] = success or hit
         truncated[k] = not terminated[k] and steps[k] >= max_steps and alive
         outcome[k] = OUTCOME_SUCCESS if success else OUTCOME_COLLISION if hit else \

@@ -279,8 +279,10 @@ def test_record_video_writes_an_episode(tmp_path):
     assert len(frames) == 16 and frames[0].shape[2] == 3  # the reset's frame and one per step
 
 
-def test_the_readmes_first_example_runs_and_does_not_collide_at_once():
+def test_the_readmes_first_example_runs_whole_episodes_and_prints_their_outcomes():
     block = re.search(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)[1]
     out = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert "-100" not in out.stdout.split("\n")[0]
+    lines = out.stdout.strip().split("\n")
+    assert len(lines) == 5 and all(line.startswith(f"episode {i}: ") for i, line in enumerate(lines)), out.stdout
+    assert any("reached the goal" in line for line in lines), out.stdout  # the example shows a whole success

@@ -81,7 +81,8 @@ def test_the_wheel_holds_every_data_file(installed):
                 "safenav/robots/compact_base/robot.toml", "safenav_recipes/verification/properties/theta.toml",
                 "safenav_recipes/authors_nets/LICENSE", "safenav_recipes/authors_nets/README.md"]:
         assert (site / rel).is_file(), rel
-    for folder, pattern in [("safenav/rooms", "*.toml"), ("safenav_recipes/curricula", "*.toml"),
+    for folder, pattern in [("safenav/rooms", "*.toml"), ("safenav/presets", "*.toml"),
+                            ("safenav_recipes/curricula", "*.toml"),
                             ("safenav_recipes/authors_nets", "*.pth")]:
         shipped = sorted(p.name for p in (site / folder).glob(pattern))
         source = sorted(p.name for p in (ROOT / folder.replace("safenav_recipes", "recipes")

@@ -4,7 +4,7 @@ Trains each of the profile's methods for each of its seeds, evaluates each in it
 then writes tables/, figures/, REPORT.md and manifest.json under --out (default
 runs/reproduce/<profile>, a work folder: the committed results/<profile> is the
 reference and is not written). --profile names a built-in profile or a profile
-file (FILE.toml: a study of your own; see the README's "Extending").
+file (FILE.toml: a study of your own; see docs/extending.md).
 
 Steps are cached in the output folder: a rerun skips finished steps, an
 interrupted run resumes. A step's key covers its configuration and the content of

@@ -32,7 +32,8 @@ def add_parser(sub, name: str) -> None:
                    help="actor as .onnx, a training checkpoint, or one of the authors' released networks "
                         "authors:e2e, authors:tol, authors:ft (released layout)")
     which = p.add_mutually_exclusive_group(required=True)
-    which.add_argument("--theta", help='"all" or indices such as "0,2" of the paper\'s Theta properties')
+    which.add_argument("--theta", help='"all" or indices such as "0,2" of the properties in --properties-file '
+                                          '(default: the paper\'s Theta0..Theta4, so 0 is Theta0)')
     which.add_argument("--property", action="append", metavar="FILE.vnnlib", help="a VNN-LIB property (repeatable)")
     p.add_argument("--properties-file",
                    help="TOML file of properties by meaning (default: the paper's), or in index form, such as the "

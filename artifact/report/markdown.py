@@ -138,7 +138,11 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
     means = {m: t2[m]["mean"]["mean"] for m in res.methods}
     inputs = get_preset(res.profile.get("preset", "paper")).sensor.obs_size
     paper = [v[0] for m in TABLE2 for p, v in TABLE2[m].items() if p != "mean"]
-    out.append("The estimated violation rates over the paper's input box ("
+    paper_props = len([p for p in next(iter(TABLE2.values())) if p != "mean"])
+    if n_props != paper_props:
+        out.append(f"Table 2's Mean rows average this study's {n_props} properties; the paper's means are over its "
+                   f"{paper_props}, so the two Mean columns are not the same average.")
+    out.append(f"The estimated violation rates over the paper's input box (mean over the {n_props} properties: "
                + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in means.items())
                + f") are measured over {inputs} independent uniform inputs, so most sampled scans are ones no room "
                f"can produce; the paper reports {min(paper):.1f}-{max(paper):.1f} %. The order of the means is "
@@ -157,8 +161,10 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
                       if holds else f", so {named} does not hold there."))
         cert = {m: t2[m]["mean"]["certified"] for m in res.methods}
         if all(v is not None for v in cert.values()):
-            out.append("Certified at eps = 0.01 (no perturbation of the inputs up to 15 cm of range makes a "
-                       "forbidden action win): " + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in cert.items())
+            # The ranges are divided by the robot's own lidar range, so eps is a distance of that robot's.
+            cm = 100 * 0.01 * res.robot.lidar_range
+            out.append(f"Certified at eps = 0.01 (no perturbation of the inputs up to {cm:.0f} cm of range, 0.01 of "
+                       f"{res.robot.name}'s {res.robot.lidar_range:g} m lidar, makes a forbidden action win): " + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in cert.items())
                        + " of the realizable states.")
     else:
         out.append("These verification files hold no realizable-state rates (they were made before those were "
@@ -178,7 +184,7 @@ def _header(r: Report) -> list[str]:
         f"{METHOD_SENTENCE} {_seeds(len(profile['train_seeds']))} per method ({_names(r.res.methods)}). Differences of rates are in percentage points (pp).", "",
     ]
     if profile.get("preset", "paper") != "paper":
-        lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
+        lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (docs/environments.md, "
                   "Presets; docs/fidelity.md).", ""]
     lines += [_made_on(r.res.records), ""]
     shared = sorted({(x["config"]["method"], x["config"]["prefix"]["run"].rsplit("-s", 1)[0],
@@ -226,9 +232,9 @@ def _made_on(records: list[dict[str, Any]]) -> str:
                       f"({n} step{'s' if n != 1 else ''})" for cpu, pin, n in groups)
     if len(groups) == 1 and groups[0][0] and groups[0][1]:
         return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
-                "elsewhere `artifact compare` gives a statistical verdict (README, Numerics).")
+                "elsewhere `artifact compare` gives a statistical verdict (docs/reproducing.md, Numerics).")
     return (f"**Made on**: {parts}. Not every step is known to come from one CPU design under one numerics "
-            "pin, so a rerun can reproduce it only statistically (`artifact compare`; README, Numerics).")
+            "pin, so a rerun can reproduce it only statistically (`artifact compare`; docs/reproducing.md, Numerics).")
 
 
 def _claims(r: Report) -> list[str]:

@@ -86,7 +86,6 @@ def recipes_section(folders: list[tuple[Path, str]], released_c2: dict[str, Any]
     if released is not None:
         ref = "-" if released_c2 is None else f"{released_c2['value']:.1f} pp {format_ci(released_c2['ci95'])}"
         body.append(["the authors' released ToL", "unknown", *[f"{released[k]:.2f}" for k in LAYERS], "-", ref, "-"])
-    matched = [r for r in rows if r["released"] and r["released"]["matches"]]
     lines = ["## Which training made the released ToL", "",
              "Each ToL recipe trained beside E2E and FT, its hidden layers' weight norms (mean [min, max] over "
              "training seeds, of the network compared with the released ones: the one the authors' checkpoint "
@@ -96,10 +95,22 @@ def recipes_section(folders: list[tuple[Path, str]], released_c2: dict[str, Any]
              "(`artifact weights` reads any network the same way; docs/fidelity.md).", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header), *["| " + " | ".join(b) + " |" for b in body],
              ""]
-    if matched:
-        lines.append("The released ToL's weights match: " + "; ".join(
-            f"`{r['curriculum']}` in {r['condition']} (C2 {r['c2']['verdict'] if r['c2'] else 'not measured'})"
-            for r in matched) + ".")
-    else:
-        lines.append("No recipe trained here matches the released ToL's weights in all four layers.")
-    return [*lines, ""]
+    return [*lines, _answer(rows), ""]
+
+
+def _answer(rows: list[dict[str, Any]]) -> str:
+    matched = [r for r in rows if r["released"] and r["released"]["matches"]]
+    if not matched:
+        return ("Which training made the released ToL: no ToL recipe trained here matches its weights in all four "
+                "hidden layers.")
+    return ("Which training made the released ToL: its weights match " + "; ".join(
+        f"`{r['curriculum']}` in {r['condition']}, whose ToL "
+        + (f"collides {r['c2']['effect'].split(' = ')[-1]} less than E2E (C2 {r['c2']['verdict']})" if r["c2"]
+           else "has no C2 measured") for r in matched) + ".")
+
+
+def recipes_answer(folders: list[tuple[Path, str]]) -> str:
+    """The section's one-sentence answer (README's Results block), or "" where no folder trains ToL recipes."""
+    rows = [r for folder, short in folders for r in recipe_rows(folder, short)
+            if len(_recipe_methods(json.loads((folder / "manifest.json").read_text())["profile"])) > 1]
+    return _answer(rows) if rows else ""
