@@ -28,6 +28,7 @@ leaves every library to its own choice (faster, not reproducible across CPU type
 from __future__ import annotations
 
 import os
+import platform
 import sys
 from pathlib import Path
 from typing import Any
@@ -109,3 +110,65 @@ def is_pinned(state: dict[str, Any] | None) -> bool:
     """Whether a recorded numerics state is the current pin, in force from the start of its process."""
     return bool(state) and state.get("pin") == PIN_NAME and not state.get("late") \
         and all(state.get("env", {}).get(k) == v for k, v in PIN.items())
+
+
+# -- the CPU a result was made on: which float kernels ran, beside the pin that chose them -----------
+
+
+ISA_FLAGS = ("avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "avx2", "fma")
+"""CPU features that decide which float kernels torch and PhysX run: where they differ, results differ in rounding."""
+
+
+def cpu_type() -> dict[str, Any]:
+    """The CPU's model name, its vector features and its design, as /proc/cpuinfo gives them.
+
+    The design (vendor, family, model, stepping) tells apart CPUs that report one model name: two
+    generations of "AMD EPYC" round PhysX's approximate reciprocals in their own ways, or may.
+    """
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return {"model": platform.processor(), "isa": []}
+    fields = dict(line.split(":", 1) for line in info.split("\n\n")[0].splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    design = {k: fields[f] for k, f in (("vendor", "vendor_id"), ("family", "cpu family"), ("model", "model"),
+                                        ("stepping", "stepping")) if f in fields}
+    return {"model": fields.get("model name", platform.processor()), "isa": [f for f in ISA_FLAGS if f in flags],
+            **({"design": design} if design else {})}
+
+
+def cpu_name(cpu: dict[str, Any] | None) -> str:
+    """A CPU record as people read it: "AMD EPYC (avx2 fma; AuthenticAMD family 25 model 1)"."""
+    if not cpu:
+        return "a CPU it does not record"
+    d = cpu.get("design")
+    design = f"; {d.get('vendor', '?')} family {d.get('family', '?')} model {d.get('model', '?')}" if d else ""
+    return f"{cpu.get('model') or 'an unnamed CPU'} ({' '.join(cpu.get('isa') or []) or 'no AVX'}{design})"
+
+
+def same_cpu_type(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two CPU records name one CPU type: one design where both record it, else one model and feature set.
+
+    Stepping is left out: a stepping fixes errata, not the float units.
+    """
+    if a.get("design") and b.get("design"):
+        key = ("vendor", "family", "model")
+        return [a["design"].get(k) for k in key] == [b["design"].get(k) for k in key] and a.get("isa") == b.get("isa")
+    return a.get("model") == b.get("model") and a.get("isa") == b.get("isa")
+
+
+def machine() -> dict[str, Any]:
+    """What a manifest records of the machine: its CPU type and the float-kernel pin in force beside it."""
+    return {"node": platform.node(), "python": platform.python_version(), "cpus": os.cpu_count(),
+            "platform": platform.platform(), "cpu": cpu_type(), "numerics": numerics_state()}
+
+
+def record_pin(rec: dict[str, Any]) -> str | None:
+    """The float-kernel pin a step record was made under (None: none, or a record from before pins)."""
+    return ((rec.get("machine") or {}).get("numerics") or {}).get("pin")
+
+
+def step_machine() -> dict[str, Any]:
+    """What each step record holds of the machine that made it: CPU type and numerics pin."""
+    return {"cpu": cpu_type(), "numerics": numerics_state()}

@@ -19,34 +19,30 @@ hashes is not recomputed, and an edited file still reruns what read it.
 Code is not part of a key: each record names the code version that made it (`code_version`),
 `Pipeline.plan` marks the records made by another one, and `code_difference` says which
 files of the code differ. Reusing them is the default; `rerun_changed_code` reruns them.
+
+Where steps run is safenav_artifact.executors'; code versions are code_version's, and the CPU a
+record was made on is numerics' (beside the float-kernel pin).
 """
 
 from __future__ import annotations
 
-import ctypes
 import graphlib
 import hashlib
-import importlib
 import json
-import os
-import platform
-import signal
-import subprocess
-import sys
-import threading
 import time
 import traceback
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
-from safenav_artifact.numerics import numerics_state
+from safenav_artifact.numerics import numerics_state, record_pin
 from safenav_recipes.atomic import write_json
 from safenav_recipes.records import SCHEMA
 
+from .code_version import code_version, short_version
+from .executors import make_pool
 from .inputs import added_inputs, as_read, digest, keyed_inputs, legacy_inputs
 from .layout import ResultsDir
 
@@ -100,142 +96,6 @@ class StepFailed(Exception):
 
 def canonical_hash(data: Any) -> str:
     return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
-
-
-def code_version(root: Path | None = None) -> str:
-    """The git commit of the artifact's checkout (root: this code's own), with "+dirty" when its code
-    (CODE_PATHS) has uncommitted changes, or "unknown". A results folder growing in the checkout, or an
-    edited doc or test, changes no result and leaves the version clean."""
-    root = root or _checkout()
-    # Only a source checkout has a commit: an installed package's folder may sit inside another repository.
-    if root is None:
-        return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                                check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
-                               cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        return commit + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("ARTIFACT_CODE_VERSION", "unknown")
-
-
-CODE_PATHS = ("envs", "recipes", "artifact", "pyproject.toml", "constraints.txt")
-"""What counts as the artifact's code when two versions are compared (not tests, docs or results)."""
-
-
-def _checkout() -> Path | None:
-    """The source checkout this code runs from, or None (an installed package)."""
-    here = Path(__file__).resolve()
-    root = here.parents[1]
-    return root if here.parent.name == "artifact" and (root / "pyproject.toml").is_file() else None
-
-
-def code_difference(recorded: str) -> dict[str, Any]:
-    """Which files of the code differ between a recorded code version and the code here.
-
-    {"version": recorded, "files": [paths] or None, "note": words}: `files` lists the code files that
-    differ between the recorded commit and this checkout's working tree (git); None where no git history
-    can say (an installed package, an unknown version, a commit this checkout lacks).
-    """
-    commit, _, dirty = recorded.partition("+")
-    root = _checkout()
-    note = " (it also had uncommitted changes, which no record holds)" if dirty else ""
-    if root is None or commit == "unknown" or not commit:
-        return {"version": recorded, "files": None,
-                "note": "no git history here to say which files differ" + note}
-    try:
-        diff = subprocess.run(["git", "diff", "--name-only", commit, "--", *CODE_PATHS], cwd=root,
-                              capture_output=True, text=True, check=True).stdout.split()
-    except (OSError, subprocess.CalledProcessError):
-        return {"version": recorded, "files": None,
-                "note": f"commit {short_version(commit)} is not in this checkout's history" + note}
-    # Data files are inputs, hashed into the keys; what is listed here is code.
-    code = [f for f in diff if f.endswith(".py") or f in CODE_PATHS]
-    return {"version": recorded, "files": code, "note": note.strip(" ()")}
-
-
-def describe_files(files: list[str], per_package: int = 4) -> str:
-    """Changed files by package, e.g. "envs (2): room.py, scene.py; recipes (9): train.py, ... and 5 more"."""
-    if not files:
-        return "none"
-    groups: dict[str, list[str]] = {}
-    for f in files:
-        top, _, rest = f.partition("/")
-        groups.setdefault(top, []).append(rest or top)
-    parts = []
-    for top, names in groups.items():
-        if names == [top]:
-            parts.append(top)
-            continue
-        more = f" and {len(names) - per_package} more" if len(names) > per_package else ""
-        parts.append(f"{top} ({len(names)}): {', '.join(names[:per_package])}{more}")
-    return "; ".join(parts)
-
-
-def short_version(version: str) -> str:
-    """A code version as people read it: a short commit (and "+dirty")."""
-    commit, plus, rest = version.partition("+")
-    return (commit[:8] if len(commit) == 40 else commit) + plus + rest
-
-
-ISA_FLAGS = ("avx512f", "avx512_bf16", "avx512_vnni", "amx_tile", "avx2", "fma")
-"""CPU features that decide which float kernels torch and PhysX run: where they differ, results differ in rounding."""
-
-
-def cpu_type() -> dict[str, Any]:
-    """The CPU's model name, its vector features and its design, as /proc/cpuinfo gives them.
-
-    The design (vendor, family, model, stepping) tells apart CPUs that report one model name: two
-    generations of "AMD EPYC" round PhysX's approximate reciprocals in their own ways, or may.
-    """
-    try:
-        info = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return {"model": platform.processor(), "isa": []}
-    fields = dict(line.split(":", 1) for line in info.split("\n\n")[0].splitlines() if ":" in line)
-    fields = {k.strip(): v.strip() for k, v in fields.items()}
-    flags = set(fields.get("flags", "").split())
-    design = {k: fields[f] for k, f in (("vendor", "vendor_id"), ("family", "cpu family"), ("model", "model"),
-                                        ("stepping", "stepping")) if f in fields}
-    return {"model": fields.get("model name", platform.processor()), "isa": [f for f in ISA_FLAGS if f in flags],
-            **({"design": design} if design else {})}
-
-
-def cpu_name(cpu: dict[str, Any] | None) -> str:
-    """A CPU record as people read it: "AMD EPYC (avx2 fma; AuthenticAMD family 25 model 1)"."""
-    if not cpu:
-        return "a CPU it does not record"
-    d = cpu.get("design")
-    design = f"; {d.get('vendor', '?')} family {d.get('family', '?')} model {d.get('model', '?')}" if d else ""
-    return f"{cpu.get('model') or 'an unnamed CPU'} ({' '.join(cpu.get('isa') or []) or 'no AVX'}{design})"
-
-
-def same_cpu_type(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    """Whether two CPU records name one CPU type: one design where both record it, else one model and feature set.
-
-    Stepping is left out: a stepping fixes errata, not the float units.
-    """
-    if a.get("design") and b.get("design"):
-        key = ("vendor", "family", "model")
-        return [a["design"].get(k) for k in key] == [b["design"].get(k) for k in key] and a.get("isa") == b.get("isa")
-    return a.get("model") == b.get("model") and a.get("isa") == b.get("isa")
-
-
-def machine() -> dict[str, Any]:
-    """What a manifest records of the machine: its CPU type and the float-kernel pin in force beside it."""
-    return {"node": platform.node(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "platform": platform.platform(), "cpu": cpu_type(), "numerics": numerics_state()}
-
-
-def record_pin(rec: dict[str, Any]) -> str | None:
-    """The float-kernel pin a step record was made under (None: none, or a record from before pins)."""
-    return ((rec.get("machine") or {}).get("numerics") or {}).get("pin")
-
-
-def step_machine() -> dict[str, Any]:
-    """What each step record holds of the machine that made it: CPU type and numerics pin."""
-    return {"cpu": cpu_type(), "numerics": numerics_state()}
 
 
 class Pipeline:
@@ -404,7 +264,7 @@ class Pipeline:
         todo = set(self.pending(rerun_changed_code))
         done = {sid for sid in self.steps if sid not in todo}
         running: dict[Future | Any, str] = {}
-        pool = _make_pool(executor, jobs)
+        pool = make_pool(executor, jobs)
         try:
             while todo or running:
                 ready = [sid for sid in self.order()
@@ -447,17 +307,6 @@ class Pipeline:
         return {sid: self.record(sid) for sid in self.steps}
 
 
-def run_step(step: Step, out_dir: str) -> tuple[dict, float, dict, str]:
-    """Run one step in this process; returns (outputs, seconds, the CPU and numerics it ran with, and the code
-    version read as it started: the code a step imports is the code on disk then, whatever changes later)."""
-    version = code_version()
-    module, name = step.func.split(":")
-    fn = getattr(importlib.import_module(module), name)
-    start = time.perf_counter()
-    extra = {"inputs": dict(step.inputs)} if step.inputs else {}
-    outputs = fn(step.config, Path(out_dir), **extra) or {}
-    return outputs, time.perf_counter() - start, step_machine(), version
-
 
 def _config_change(rec: dict[str, Any], step: Step) -> str:
     """The configuration fields in which a record and its step differ, in words ("" when none)."""
@@ -474,124 +323,3 @@ def _config_change(rec: dict[str, Any], step: Step) -> str:
 def _brief(v: Any) -> str:
     text = json.dumps(v, sort_keys=True) if not isinstance(v, str) else v
     return text if len(text) <= 40 else text[:37] + "..."
-
-
-
-
-def _die_with_parent(parent: int) -> None:
-    """Worker initializer: end this worker as soon as the pipeline process that started it is gone.
-
-    Without it, a killed (SIGKILL) pipeline leaves its workers running their steps to the
-    end, writing into a folder nobody owns any more. On Linux the kernel sends the worker
-    SIGKILL when its parent dies (PR_SET_PDEATHSIG): immediate, and it needs neither the
-    GIL nor a Python thread, so a worker deep in a torch or SAPIEN call dies at once and
-    cannot write another byte. The signal fires when the parent *thread* that forked the
-    worker exits; ProcessPoolExecutor starts workers from the thread that submits, which
-    shuts the pool down (joining the workers) before it returns, and replaces a worker that
-    has run its step from its manager thread, which joins every worker before it ends: both
-    threads outlive the workers they start. The getppid() check covers a parent that died before prctl ran, and a thread
-    that polls getppid() is the fallback where prctl is not available.
-    """
-    armed = False
-    if sys.platform.startswith("linux"):
-        try:
-            libc = ctypes.CDLL(None, use_errno=True)
-            armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
-        except (OSError, AttributeError):
-            armed = False
-    if os.getppid() != parent:
-        os._exit(1)
-    if not armed:
-        threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
-
-
-_PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
-
-
-def _watch_parent(parent: int) -> None:
-    while os.getppid() == parent:  # a dead parent's children are re-parented: the id changes
-        time.sleep(0.1)
-    os._exit(1)
-
-
-class _LocalPool:
-    """Steps on this machine's cores: a fresh process for each step (SAPIEN scenes do not pickle).
-
-    A fresh process imports the code as it is when the step starts; a long-lived worker would keep the
-    modules it imported for an earlier step, so a code edit during a long run would give a later step a mix
-    of two versions, or fail it on an import. Starting a process costs about a second, against steps of
-    seconds to hours.
-    """
-
-    def __init__(self, jobs: int):
-        self.jobs = jobs
-        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"), max_tasks_per_child=1,
-                                        initializer=_die_with_parent, initargs=(os.getpid(),)) if jobs > 1 else None
-
-    def submit(self, step: Step, out_dir: str):
-        if self.pool is None:
-            fut: Future = Future()
-            try:
-                fut.set_result(run_step(step, out_dir))
-            except Exception as e:  # surfaced by result() like a pool future
-                fut.set_exception(e)
-            return fut
-        return self.pool.submit(run_step, step, out_dir)
-
-    def wait_any(self, futures):
-        finished, _ = wait(futures, return_when=FIRST_COMPLETED)
-        return finished
-
-    def result(self, fut):
-        return fut.result()
-
-    def shutdown(self):
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _RayPool:
-    """Steps marked "remote" as Ray tasks (on a cluster or a local Ray instance); the rest here."""
-
-    def __init__(self, jobs: int):
-        try:
-            import ray
-        except ImportError:
-            raise RuntimeError("--executor ray needs Ray: pip install 'safenav-artifact[ray]'") from None
-        self.ray = ray
-        if not ray.is_initialized():
-            address = os.environ.get("RAY_ADDRESS")
-            # A local instance's workers see this process's import path (step modules included);
-            # on a cluster the artifact is installed on every node.
-            env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p), **numerics_state()["env"]}}
-            ray.init(address=address, num_cpus=None if address else jobs, include_dashboard=False,
-                     log_to_driver=False, runtime_env=env)
-        self.remote = ray.remote(num_cpus=1, max_calls=1)(run_step)  # a fresh worker per step, as locally
-        self.local = _LocalPool(1)
-
-    def submit(self, step: Step, out_dir: str):
-        if step.kind == "remote":
-            return self.remote.remote(step, out_dir)
-        return self.local.submit(step, out_dir)
-
-    def wait_any(self, futures):
-        refs = [f for f in futures if not isinstance(f, Future)]
-        local = [f for f in futures if isinstance(f, Future)]
-        if local:
-            return local
-        ready, _ = self.ray.wait(refs, num_returns=1)
-        return ready
-
-    def result(self, ref):
-        return ref.result() if isinstance(ref, Future) else self.ray.get(ref)
-
-    def shutdown(self):
-        self.local.shutdown()
-
-
-def _make_pool(executor: str, jobs: int):
-    if executor == "local":
-        return _LocalPool(jobs)
-    if executor == "ray":
-        return _RayPool(jobs)
-    raise ValueError(f"unknown executor {executor!r}; use 'local' or 'ray'")

@@ -32,7 +32,7 @@ from .compare_files import (
     Tolerance,
     json_safe,
 )
-from .pipeline import cpu_name, same_cpu_type
+from .numerics import cpu_name, same_cpu_type
 from .statistical import StatisticalVerdict
 
 

@@ -98,7 +98,7 @@ def test_the_code_version_is_dirty_for_code_changes_only(tmp_path):
     """A real git checkout: a results folder growing in it, or an edited doc, leaves the version clean."""
     import subprocess
 
-    from safenav_artifact.pipeline import code_version
+    from safenav_artifact.code_version import code_version
 
     def git(*args):
         return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout

@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> dict:
     import torch
 
     from safenav_artifact.errors import BadInput
-    from safenav_artifact.pipeline import cpu_name, cpu_type
+    from safenav_artifact.numerics import cpu_name, cpu_type
 
     if args.num_envs < 1 or not args.seconds > 0 or args.episodes < 1:
         raise BadInput("--num-envs and --episodes must be at least 1 and --seconds positive")

@@ -101,7 +101,7 @@ def _cpu_s() -> float:
 
 def _machine() -> dict:
     """The CPU this ran on and the machine's load when it started (a shared machine's figures drift with it)."""
-    from safenav_artifact.pipeline import cpu_name, cpu_type
+    from safenav_artifact.numerics import cpu_name, cpu_type
 
     return {"cpu": cpu_name(cpu_type()), "cores": os.cpu_count(), "load_before": round(os.getloadavg()[0], 2)}
 

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> dict:
 
     import safenav  # noqa: F401 (registers the ids)
     from safenav_artifact.errors import BadInput
-    from safenav_artifact.pipeline import cpu_name, cpu_type
+    from safenav_artifact.numerics import cpu_name, cpu_type
 
     if args.num_envs < 1 or not args.seconds > 0:
         raise BadInput("--num-envs must be at least 1 and --seconds positive")

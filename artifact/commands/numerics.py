@@ -33,8 +33,7 @@ def add_parser(sub, name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from safenav_artifact.numerics import numerics_state
-    from safenav_artifact.pipeline import cpu_name, cpu_type
+    from safenav_artifact.numerics import cpu_name, cpu_type, numerics_state
 
     other = _read_fingerprint(args.compare) if args.compare else None
     result = {"cpu": cpu_type(), "numerics": numerics_state()}

@@ -85,8 +85,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -> int:
+    from safenav_artifact.code_version import code_version, short_version
     from safenav_artifact.layout import ResultsDir
-    from safenav_artifact.pipeline import Pipeline, code_version, machine, short_version
+    from safenav_artifact.numerics import machine
+    from safenav_artifact.pipeline import Pipeline
     from safenav_artifact.steps import build_steps
     from safenav_recipes.atomic import write_json
     from safenav_recipes.records import SCHEMA
@@ -152,8 +154,7 @@ def _run(args: argparse.Namespace, profile, out: Path, reference: Path | None) -
 
 def _other_numerics(pipeline, plan) -> list[str]:
     """A line saying how many reused steps were made under another float-kernel pin than this process's."""
-    from safenav_artifact.numerics import numerics_state
-    from safenav_artifact.pipeline import record_pin
+    from safenav_artifact.numerics import numerics_state, record_pin
 
     now = numerics_state()["pin"]
     pins = [record_pin(pipeline.record(p.id)) for p in plan if not p.run and pipeline.record(p.id)]
@@ -176,7 +177,7 @@ def _count_other(plan) -> dict[str, int]:
 
 def _other_code(plan, rerun: bool) -> list[str]:
     """Lines saying which finished steps other code made, and which of the code's files differ."""
-    from safenav_artifact.pipeline import code_difference, code_version, describe_files, short_version
+    from safenav_artifact.code_version import code_difference, code_version, describe_files, short_version
 
     counts: dict[str, int] = {}
     for p in plan:

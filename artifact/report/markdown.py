@@ -12,8 +12,8 @@ import numpy as np
 
 from safenav_recipes.atomic import write_json, write_text
 
+from ..numerics import cpu_name, same_cpu_type
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
-from ..pipeline import cpu_name, same_cpu_type
 from . import claims as claim_rules
 from .alongside import alongside_lines, compare_checkpoints
 from .data import FolderResults, load_folder
