@@ -5,6 +5,7 @@ and two real runs of a tiny pipeline (one training of two PPO updates, four
 episodes, one verified model) in subprocesses.
 """
 
+import dataclasses
 import hashlib
 import json
 import os
@@ -22,6 +23,7 @@ import torch
 
 from safenav_artifact.cli import main
 from safenav_artifact.compare import Tolerance, compare_file, compare_folders
+from safenav_artifact.verdict import Facts, decide
 from safenav_recipes.checkpoint import load_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -105,6 +107,7 @@ def test_a_changed_episode_row_is_different_and_named(quick_copy, tmp_path, caps
     assert main(["compare", str(quick_copy), str(cand), "--json", "--exact"]) == 1
     doc = json.loads(capsys.readouterr().out)
     assert doc["reproduced"] is False and doc["counts"]["episodes"]["different"] == 1
+    assert doc["tier"] == "exact"  # checked before the CPU types: --exact asks for every file on any CPU
     item = next(i for i in doc["items"] if i["status"] == "different")
     assert item["file"] == "eval/ft-s1/episodes.parquet" and item["fatal"] and item["n_differences"] == 1
     assert item["differences"] == [{"where": f"row {row} (room={room}, seed={seed}, episode={ep})",
@@ -156,6 +159,7 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     same = _artifact("compare", ref, cand)
     assert same.returncode == 1 and same.stdout.strip().splitlines()[-1].startswith("verdict: NOT REPRODUCED: 1 of ")
     assert "machines: both made on CPU A (avx2 fma), no numerics pin" in same.stdout
+    assert compare_folders(ref, cand).tier.name == "same-cpu"
     # One model name and feature set, two designs (two generations sold under one name): two CPU types.
     _set_cpu(ref, {**here, "design": {"vendor": "AuthenticAMD", "family": "25", "model": "1", "stepping": "1"}})
     _set_cpu(cand, {**here, "design": {"vendor": "AuthenticAMD", "family": "26", "model": "2", "stepping": "1"}})
@@ -184,6 +188,9 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     doc = json.loads(changed.stdout)
     assert changed.returncode == 1 and not doc["tables_match"] and doc["same_cpu"] is None
     assert doc["verdict"].startswith("verdict: NOT REPRODUCED: 2 of ")
+    # The tables and their data differ on another CPU type: the claims decide, and a table that is not what
+    # the candidate's own data give stops the statistical comparison.
+    assert doc["tier"] == "claims-fail" and "is not what its own data give" in doc["statistical"]["error"]
 
 
 def test_a_resaved_checkpoint_is_equal_and_a_changed_figure_is_reported_but_not_fatal(quick_copy, tmp_path):
@@ -316,7 +323,14 @@ def test_missing_files_fail_and_extra_files_are_listed(quick_copy, tmp_path):
     cmp = compare_folders(quick_copy, cand)
     status = {i.file: i.status for i in cmp.items if i.status != "byte-identical"}
     assert status == {"verify/tol-s0.json": "missing", "tables/notes.csv": "extra"}
-    assert not cmp.ok
+    assert not cmp.ok and cmp.tier.name == "file-missing"
+    assert "first: verify/tol-s0.json (missing)" in cmp.verdict()
+    # A missing checkpoint leaves every table and data file matching: the verdict names the file, not the tables.
+    weights = _copy(quick_copy, tmp_path / "weights")
+    (weights / "runs" / "e2e-s0" / "checkpoints" / "last.pt").unlink()
+    cmp = compare_folders(quick_copy, weights)
+    assert not cmp.ok and cmp.tier.name == "file-missing" and "tables differ" not in cmp.verdict()
+    assert "first: runs/e2e-s0/checkpoints/last.pt (missing)" in cmp.verdict()
 
 
 def test_a_folder_grown_by_a_seed_is_told_from_an_edited_report(quick_copy, tmp_path):
@@ -332,12 +346,57 @@ def test_a_folder_grown_by_a_seed_is_told_from_an_edited_report(quick_copy, tmp_
     rows[1] = rows[1] + "0"  # what a two-seed table would differ in
     table.write_text("\n".join(rows) + "\n")
     cmp = compare_folders(ref, quick_copy)
-    assert not cmp.ok and cmp.report_mismatch
+    assert not cmp.ok and cmp.tier.name == "tables-not-from-data"
     assert "the candidate holds 15 data files the reference does not (more seeds or rooms)" in cmp.verdict()
     # The same table difference with every seed in both folders points at the report.
     edited = _copy(quick_copy, tmp_path / "edited")
     (edited / "tables" / table.name).write_bytes(table.read_bytes())
-    assert "report was made by other code, or edited" in compare_folders(edited, quick_copy).verdict()
+    edited_cmp = compare_folders(edited, quick_copy)
+    assert edited_cmp.tier.name == "tables-not-from-data"
+    assert "report was made by other code, or edited" in edited_cmp.verdict()
+
+
+def test_the_first_rule_that_holds_decides_the_verdict():
+    """The rules' precedence, on the facts alone (the tests above reach each rule on real folders)."""
+    diverged = Facts(files_differ=3, files_missing=0, tables_differ=True, data_differ=True, exact=False,
+                     same_cpu=False, claims_within_spread=True)
+
+    def rule(**changed) -> str:
+        return decide(dataclasses.replace(diverged, **changed)).name
+
+    assert rule() == "claims-within-spread" and rule(same_cpu=None) == "claims-within-spread"
+    assert rule(claims_within_spread=False) == "claims-fail" and rule(claims_within_spread=None) == "not-tested"
+    assert rule(tables_differ=False) == "tables-match"
+    # Matching tables do not suffice on one CPU type and pin, nor with --exact, nor with a file missing.
+    assert rule(tables_differ=False, same_cpu=True) == "same-cpu"
+    assert rule(tables_differ=False, same_cpu=True, exact=True) == "exact"
+    assert rule(tables_differ=False, same_cpu=True, exact=True, files_missing=1) == "file-missing"
+    # Tables that their matching data cannot give are named before anything else that fails.
+    assert rule(data_differ=False, same_cpu=True, exact=True, files_missing=1) == "tables-not-from-data"
+    assert rule(files_differ=0, tables_differ=False, data_differ=False, exact=True, same_cpu=True) == "all-files-match"
+
+
+def test_where_the_files_do_not_decide_and_no_statistical_test_was_made_nothing_is_reproduced(quick_copy, tmp_path):
+    # On another CPU type an episode row and a table cell differ: the files do not decide, the claims would.
+    cand = _copy(quick_copy, tmp_path / "cand")
+    _set_cpu(cand, OTHER_CPU)
+    episodes = cand / "eval" / "e2e-s0" / "episodes.parquet"
+    table = pq.read_table(episodes)
+    length = table["path_length"].to_numpy().copy()
+    length[0] += 0.25
+    pq.write_table(table.set_column(table.schema.get_field_index("path_length"), "path_length",
+                                    pa.array(length)), episodes)
+    csv_table = cand / "tables" / "table1_collision_gain.csv"
+    rows = csv_table.read_text().splitlines()
+    rows[1] = rows[1] + "0"
+    csv_table.write_text("\n".join(rows) + "\n")
+    cmp = compare_folders(quick_copy, cand)
+    assert cmp.needs_statistics and cmp.statistical is not None and cmp.tier.name == "claims-fail"
+    # A comparison made without the test (compare_folders always makes it) names its first difference instead.
+    untested = dataclasses.replace(cmp, statistical=None)
+    assert untested.tier.name == "not-tested" and not untested.ok and untested.needs_statistics
+    assert untested.verdict().startswith("verdict: NOT REPRODUCED: 2 of ")
+    assert "first: eval/e2e-s0/episodes.parquet row 0" in untested.verdict()
 
 
 def test_bad_input_is_one_line_and_exit_2(quick_copy, tmp_path, capsys):
@@ -527,6 +586,7 @@ def test_a_candidate_whose_tol_effect_moved_beyond_the_seed_spread_is_not_reprod
     assert re.search(r"largest \|t\|: Table 1, ToL, envTest\d", r.stdout)
     doc = json.loads(_artifact("compare", normalised, cand, "--json").stdout)
     assert doc["reproduced"] is False and doc["statistical"]["failing"] == ["C2"]
+    assert doc["tier"] == "claims-fail"
     assert doc["statistical"]["level"] == 0.05
 
 
