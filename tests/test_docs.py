@@ -47,3 +47,13 @@ def test_summarize_rewrites_only_the_block(tmp_path):
     plain = tmp_path / "OTHER.md"
     plain.write_text("no block\n")
     assert not write_readme_block(plain, ["- new"]) and plain.read_text() == "no block\n"
+
+
+def test_reproducing_lists_the_verdicts_rules_as_the_code_orders_them():
+    from safenav_artifact.verdict import TIERS
+
+    text = (ROOT / "docs" / "reproducing.md").read_text()
+    section = text.split("## How the verdict is decided\n", 1)[1].split("\n## ", 1)[0]
+    items = re.findall(r"^\d+\. (.*(?:\n   .*)*)", section, flags=re.M)  # an item and its indented lines
+    listed = [" ".join(line.strip() for line in item.split("\n")) for item in items]
+    assert listed == [f"`{t.name}` ({t.verdict}): {t.condition}." for t in TIERS]

@@ -7,7 +7,8 @@ tolerance), or different, with the file, row or key, column and both values.
 Figures are compared by bytes and reported, they do not fail the comparison.
 Not compared: steps/ and manifest.json (times, machine, code version).
 
-The verdict, the first that applies:
+The verdict (docs/reproducing.md, "How the verdict is decided", lists its
+rules in the order they are tried; --json names the one that decided):
 
   REPRODUCED (exit 0): every weight, training, episode, evaluation,
   verification and table file matches (byte-identical, or equal once paths and
