@@ -61,6 +61,10 @@ def weight_readings(res: FolderResults) -> dict[str, Any]:
             nets = F.run_networks(folder)
             stages = [n for n in nets if n.name.split("/")[-1].startswith("stage-")]
             compared = _compared(res, run)
+            if compared is not None and not compared.is_file():
+                compared = None
+            if compared is None and not stages:
+                continue  # a folder kept without its checkpoints (a copy of the results for their tables)
             net = F.load_network(compared) if compared is not None else stages[-1]
             check = F.duplicate_check(net, F.duplicated_inputs(net.preset)) if net.preset else None
             runs[run] = {"stages": [{"checkpoint": n.name.split("/")[-1], "step": n.step, "norms": F.layer_norms(n)}
