@@ -1,6 +1,6 @@
 """The authors' learner without TorchRL's per-call machinery: a direct collection loop and a hand-written update.
 
-`engine="direct"` (the authors' learner) runs the same algorithm as `engine="torchrl"`:
+`engine="direct"` (the authors' learner, `learner_direct.py`) runs the same algorithm as `engine="torchrl"`:
 
 - `DirectCollector` steps the batched world itself, with the calls TorchRL's `Collector` makes
   through `ResumableEnv` (one full reset, then per step the policy, the world's step and a reset

@@ -1,5 +1,9 @@
 """Train one method (E2E, ToL, FT or a user's curriculum) with discrete actor-critic PPO.
 
+This module runs the curriculum: its stages, the logging, the checkpoints and resume. What learns in
+each stage is the learner that the config's `engine` names (`--learner authors` sets "direct"; see
+safenav_recipes.learner: one protocol, one registry).
+
     python -m safenav_recipes.train --method tol --seed 0 --profile quick --out runs/tol-0
     python -m safenav_recipes.train --method tol --seed 0 --profile quick --out runs/tol-0 --resume
 
@@ -23,14 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torchrl.collectors import Collector
 
 from safenav.preset import get_preset
 
 from .checkpoint import CheckpointError, save_checkpoint
 from .curriculum import METHODS, PROFILES, Curriculum, CurriculumError, load_curriculum  # noqa: F401 (METHODS, PROFILES: re-exported)
 from .errors import InputError
-from .fast_ppo import DirectCollector, FastPolicy, MCUpdate, direct_update
+from .learner import Batch, Learner, StagePlan, learner_class
 from .run_dir import N_BEST, RunDir, config_hash  # noqa: F401 (N_BEST: re-exported)
 from .train_config import (  # noqa: F401 (re-exported: the config lives in a torch-free module for a cheap --help)
     ArtifactTrainArgs,
@@ -40,15 +43,7 @@ from .train_config import (  # noqa: F401 (re-exported: the config lives in a to
     parse_args,
 )
 from .train_logging import AuthorsRule, EpisodeStats, RunLog, progress_bar
-from .utils_ppo import (
-    ResumableEnv,
-    TrainingError,
-    collection_policy,
-    make_loss,
-    make_models,
-    make_optimizer,
-    ppo_update,
-)
+from .utils_ppo import TrainingError, make_networks
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)  # its buffer-initialised INFO lines are noise here
 
@@ -89,7 +84,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, quiet: bool = False,
 
 def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_after: int | None,
            group: str | None) -> dict[str, Any]:
-    """Set up (or resume) the run; then per stage an env, optimizer and collector; per update log, best-k, checkpoint."""
+    """Set up (or resume) the run; then per stage a learner (`cfg.engine`'s); per update log, best-k and
+    checkpoint."""
     preset = get_preset(cfg.preset, robot=cfg.robot)
     curriculum = load_curriculum(cfg.method, profile=cfg.profile, frames_per_batch=cfg.frames_per_batch,
                                  n_hidden=len(preset.hidden_layers))
@@ -103,9 +99,8 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
     log = RunLog(run.path, run_info, resume_step=None if state is None else state["step"], group=group)
 
     torch.manual_seed(cfg.seed)
-    actor_net, critic_net, actor, critic = make_models(preset.sensor.obs_size, preset.hidden_layers,
-                                                       preset.n_actions)
-    policy = collection_policy(actor_net) if cfg.engine == "torchrl" else FastPolicy(actor_net)
+    actor_net, critic_net = make_networks(preset.sensor.obs_size, preset.hidden_layers, preset.n_actions)
+    make_learner = learner_class(cfg.engine)
     stats = EpisodeStats(cfg.num_envs)
     best, step = _resume_networks(run, state, actor_net, critic_net, stats)
     threshold = cfg.rule_success_e2e if len(curriculum.stages) == 1 else cfg.rule_success_curriculum
@@ -114,41 +109,34 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
             "hidden": list(preset.hidden_layers), "method": curriculum.name, "seed": cfg.seed,
             "config_hash": chash}
     progress = _Progress(progress_bar(curriculum.total_steps, step, quiet))
-    last, optim = len(curriculum.stages) - 1, None
+    last, learner = len(curriculum.stages) - 1, None
 
     for i, (stage, (start, end)) in enumerate(zip(curriculum.stages, curriculum.stage_bounds(), strict=True)):
         if step >= end:
             continue
-        env = ResumableEnv(stage.room, cfg.num_envs, preset=preset, seed=stage_env_seed(cfg.seed, i),
-                           shortest_paths=False)
-        optim = make_optimizer(actor_net, critic_net, stage.freeze, cfg, freeze_critic=stage.freeze_critic,
-                               previous=optim)
-        mid_stage = _resume_stage(run, cfg, state, step, start, env, optim, stats)
-        if cfg.engine == "direct":
-            adv, loss_module = None, MCUpdate(actor_net, critic_net, optim, cfg)
-            collector = DirectCollector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step)
-        else:
-            adv, loss_module = make_loss(actor, critic, cfg)
-            collector = Collector(env, policy, frames_per_batch=cfg.frames_per_batch, total_frames=end - step,
-                                  auto_register_policy_transforms=False)
-        _seed_stage(state if mid_stage else None, stage_torch_seed(cfg.seed, i))  # after the collector is built
+        plan = StagePlan(preset, stage.room, stage.freeze, stage.freeze_critic,
+                         env_seed=stage_env_seed(cfg.seed, i), torch_seed=stage_torch_seed(cfg.seed, i),
+                         frames=end - step)
+        learner = make_learner(cfg, plan, actor_net, critic_net, learner)
+        _resume_stage(run, cfg, state, step, start, learner, stats)
         stage_rule = rule if i == last else None
         progress.pbar.set_description(f"{curriculum.name} s{cfg.seed} {i}:{stage.room}")
         progress.start()
-        for data in collector:
+        for _ in range(plan.frames // cfg.frames_per_batch):
+            batch = learner.collect()
             progress.collected()
-            ended = stats.update(data) if cfg.engine == "torchrl" else \
-                stats.update_arrays(data.reward, data.done, data.success, data.collision)
+            ended = stats.update_arrays(batch.reward, batch.done, batch.success, batch.collision)
             nets = {"meta": {**meta, "stage": i, "room": stage.room, "step": step},
                     "actor": actor_net, "critic": critic_net}
             # The rule sees each episode when it ends: those that end before the batch's last step with the
             # networks that collected it, those at its last step after the update (their loop updates first).
-            t_last = data.shape[1] - 1 if cfg.engine == "torchrl" else data.action.shape[1] - 1
+            t_last = batch.reward.shape[1] - 1
             _apply_rule(run, stage_rule, [o for t, o in ended if t < t_last], step, nets)
-            losses = _update(data, adv, loss_module, optim, cfg, collector, f"step {step}, stage {i} ({stage.room})")
-            step += data.numel()
+            losses = _update(learner, batch, f"step {step}, stage {i} ({stage.room})")
+            step += batch.steps
             rates = stats.rates()
-            log.log({"step": step, "stage": i, "room": stage.room, **rates, **losses, **progress.updated(data.numel())})
+            log.log({"step": step, "stage": i, "room": stage.room, **rates, **losses,
+                     **progress.updated(batch.steps)})
             progress.pbar.set_postfix(success=f"{rates['rolling_success']:.2f}", refresh=False)
             nets = {"meta": {**meta, "stage": i, "room": stage.room, "step": step},
                     "actor": actor_net, "critic": critic_net}
@@ -156,14 +144,14 @@ def _train(cfg: TrainConfig, run: RunDir, *, resume: bool, quiet: bool, stop_aft
             if i == last and not math.isnan(rates["rolling_success"]):
                 best = run.keep_best(best, step, rates["rolling_success"], nets)
             if step % cfg.checkpoint_every == 0 or step == end:
-                _checkpoint(run, nets, optim, env, stats, best, run_info, i, stage.room, step, end, stage_rule)
+                _checkpoint(run, nets, learner, stats, best, run_info, i, stage.room, step, end, stage_rule)
                 if stop_after is not None and step >= stop_after:
-                    collector.shutdown()
+                    learner.close()
                     progress.pbar.close()
                     log.close()
                     return {"stopped_at": step}
             progress.start()
-        collector.shutdown()
+        learner.close()
 
     progress.pbar.close()
     log.close()
@@ -228,53 +216,37 @@ def _apply_rule(run: RunDir, rule: AuthorsRule | None, outcomes: list[int], step
         save_checkpoint(run.rule, **rule.save(*fired, step, nets))
 
 
-def _resume_stage(run: RunDir, cfg: TrainConfig, state: dict | None, step: int, start: int, env: ResumableEnv,
-                  optim: torch.optim.Optimizer, stats: EpisodeStats) -> bool:
-    """Set up a stage's env, optimizer and statistics; True when it goes on mid-way from the checkpoint."""
+def _resume_stage(run: RunDir, cfg: TrainConfig, state: dict | None, step: int, start: int, learner: Learner,
+                  stats: EpisodeStats) -> None:
+    """Set up a stage's learner and statistics: mid-way from the checkpoint, or afresh (with a run-wide
+    Adam carried over)."""
     if step > start:
         try:
-            env.restore_on_next_reset(state["episodes"])
+            learner.load_state(state)
         except TrainingError as e:
             raise CheckpointError(f"{run.last}: {e}") from None
-        optim.load_state_dict(state["optimizer"])
-        return True
+        return
     stats.new_stage(cfg.num_envs)
     if state is not None and step == state["step"] and cfg.optimizer_scope == "run":
-        optim.load_state_dict(state["optimizer"])  # the run's one Adam carries over the stage change
-    return False
+        learner.load_state({"optimizer": state["optimizer"]})  # the run's one Adam goes on over the change
 
 
-def _update(data, adv, loss_module, optim: torch.optim.Optimizer, cfg: TrainConfig, collector: Collector,
-            where: str) -> dict[str, float]:
-    """One PPO update; a failed one stops the collector and names the step and stage."""
+def _update(learner: Learner, batch: Batch, where: str) -> dict[str, float]:
+    """One PPO update; a failed one closes the learner and names the step and stage."""
     try:
-        if cfg.engine == "direct":
-            return direct_update(data, loss_module, optim, cfg)
-        return ppo_update(data, adv, loss_module, optim, cfg)
+        return learner.update(batch)
     except TrainingError as e:
-        collector.shutdown()
+        learner.close()
         raise TrainingError(f"{where}: {e}") from None
 
 
-def _seed_stage(state: dict | None, seed: int) -> None:
-    """torch's RNG for a stage: the checkpoint's when it goes on mid-way, else seeded afresh.
-
-    Set after the stage's collector is built, so that building it cannot shift the stream.
-    """
-    if state is not None:
-        torch.set_rng_state(state["torch_rng"])
-    else:
-        torch.manual_seed(seed)
-
-
-def _checkpoint(run: RunDir, nets: dict[str, Any], optim: torch.optim.Optimizer, env: ResumableEnv,
-                stats: EpisodeStats, best: list[dict], run_info: dict[str, Any], stage: int, room: str,
-                step: int, end: int, rule: AuthorsRule | None) -> None:
+def _checkpoint(run: RunDir, nets: dict[str, Any], learner: Learner, stats: EpisodeStats, best: list[dict],
+                run_info: dict[str, Any], stage: int, room: str, step: int, end: int,
+                rule: AuthorsRule | None) -> None:
     """last.pt with all that --resume needs (and the stage's own file at its end)."""
     extra = {} if rule is None else {"authors_rule": rule.state_dict()}
-    run.save(nets, {"optimizer": optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                    "episodes": env.episode_state(with_actions=step != end), "stats": stats.state_dict(),
-                    "best": best, "step": step, "stage_index": stage, "config": run_info, **extra},
+    run.save(nets, {**learner.state(), "stats": stats.state_dict(), "best": best, "step": step,
+                    "stage_index": stage, "config": run_info, **extra},
              stage_end=(stage, room) if step == end else None)
 
 

@@ -19,6 +19,7 @@ from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, Pri
 
 from .curriculum import METHODS, PROFILES
 from .errors import InputError
+from .learner import ENGINES
 from .learners import LEARNERS, learner_overrides
 
 
@@ -73,8 +74,9 @@ class TrainConfig:
     optimizer_scope: str = "stage"
     """"stage": a fresh Adam per stage over the trainable parameters; "run": one Adam for the whole curriculum (the authors')."""
     engine: str = "torchrl"
-    """"torchrl": TorchRL's Collector and ClipPPOLoss; "direct": a plain collection loop and a hand-written update
-    (the same algorithm, other float rounding, faster: docs/speed.md; Monte-Carlo returns only)."""
+    """The learner's implementation, by its name in recipes/learner.py's ENGINES: "torchrl": TorchRL's
+    Collector and ClipPPOLoss; "direct": a plain collection loop and a hand-written update (the same
+    algorithm, other float rounding, faster: docs/speed.md; Monte-Carlo returns only)."""
     rule_success_e2e: Optional[float] = None  # noqa: UP045 (tyro: see TrainArgs.curriculum)
     """The authors' checkpoint rule for a one-stage run: checkpoints/authors-rule.pt is the last network saved when
     the success over the last 100 ended episodes, checked every 100 episodes, is at least this and the best so far."""
@@ -152,7 +154,7 @@ class TrainConfig:
             raise ConfigError(f"checkpoint_every={self.checkpoint_every} is not a multiple of "
                              f"frames_per_batch={self.frames_per_batch}")
         for name, known in (("learner", tuple(LEARNERS)), ("returns", ("gae", "mc")),
-                            ("optimizer_scope", ("stage", "run")), ("engine", ("torchrl", "direct"))):
+                            ("optimizer_scope", ("stage", "run")), ("engine", tuple(ENGINES))):
             if getattr(self, name) not in known:
                 raise ConfigError(f"{name} must be one of {list(known)}, got {getattr(self, name)!r}")
         if self.engine == "direct" and self.returns != "mc":

@@ -1,6 +1,7 @@
-"""PPO building blocks for `train.py`: models, loss, optimizer, buffer, resumable env, one update.
+"""PPO building blocks for the learners (`learner_torchrl.py`, `learner_direct.py`) and `train.py`:
+models, loss, optimizer, buffer, resumable env, one update.
 
-TorchRL sota-implementations style: the script stays thin and reads top to bottom,
+TorchRL sota-implementations style: the script and the learners stay thin and read top to bottom,
 the pieces live here. Everything is on the CPU and single-threaded (see
 docs/fidelity.md: bit-identical results need a fixed thread count).
 """
@@ -171,20 +172,33 @@ def _legacy_world_state(state: dict, world) -> dict:
 
 # -- models ------------------------------------------------------------------
 
-def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
-                ) -> tuple[nn.Sequential, nn.Sequential, ProbabilisticActor, ValueOperator]:
-    """The paper's actor (logits, softmax policy) and a separate critic of the same shape."""
-    actor_net = mlp(obs_size, hidden, n_actions)
-    critic_net = mlp(obs_size, hidden, 1)
+def make_networks(obs_size: int, hidden: tuple[int, ...], n_actions: int
+                  ) -> tuple[nn.Sequential, nn.Sequential]:
+    """The paper's actor (logits of a softmax policy) and a separate critic of the same shape, in that order
+    (the order in which they draw their initial weights from torch's RNG)."""
+    return mlp(obs_size, hidden, n_actions), mlp(obs_size, hidden, 1)
+
+
+def tensordict_modules(actor_net: nn.Sequential, critic_net: nn.Sequential
+                       ) -> tuple[ProbabilisticActor, ValueOperator]:
+    """The two networks as the TensorDict modules that TorchRL's losses and collectors call (the same
+    parameters)."""
     actor = ProbabilisticActor(
         TensorDictModule(actor_net, in_keys=["observation"], out_keys=["logits"]),
-        in_keys=["logits"], spec=Composite(action=Categorical(n_actions, dtype=torch.int64)),
+        in_keys=["logits"], spec=Composite(action=Categorical(actor_net[-1].out_features, dtype=torch.int64)),
         distribution_class=torch.distributions.Categorical, return_log_prob=True, default_interaction_type=ExplorationType.RANDOM,
         # the logits come from our own network: argument checks only cost time (same values, same samples)
         distribution_kwargs={"validate_args": False},
     )
     critic = ValueOperator(critic_net, in_keys=["observation"])
-    return actor_net, critic_net, actor, critic
+    return actor, critic
+
+
+def make_models(obs_size: int, hidden: tuple[int, ...], n_actions: int
+                ) -> tuple[nn.Sequential, nn.Sequential, ProbabilisticActor, ValueOperator]:
+    """`make_networks` and their `tensordict_modules`: actor_net, critic_net, actor, critic."""
+    actor_net, critic_net = make_networks(obs_size, hidden, n_actions)
+    return actor_net, critic_net, *tensordict_modules(actor_net, critic_net)
 
 
 class _SampleActions(nn.Module):
@@ -265,11 +279,12 @@ def freeze(net: nn.Sequential, layers: tuple[int, ...]) -> list[nn.Parameter]:
 
 
 def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: tuple[int, ...], cfg, *,
-                   freeze_critic: bool | None = None, previous: torch.optim.Adam | None = None) -> torch.optim.Adam:
+                   freeze_critic: bool | None = None, previous: torch.optim.Adam | None = None,
+                   fused: bool = False) -> torch.optim.Adam:
     """Freeze a stage's layers; return the Adam that trains the stage.
 
-    `cfg.engine == "direct"` takes torch's fused Adam (one kernel per parameter, the same update
-    rule, other rounding); the TorchRL engine keeps the foreach Adam its results were made with.
+    `fused` takes torch's fused Adam (one kernel per parameter, the same update rule, other
+    rounding: the direct learner's); else the foreach Adam the TorchRL learner's results were made with.
 
     `optimizer_scope="stage"`: a fresh Adam over the trainable parameters only;
     frozen parameters are not in it at all (Adam's moments would otherwise keep
@@ -284,7 +299,7 @@ def make_optimizer(actor_net: nn.Sequential, critic_net: nn.Sequential, frozen: 
             return previous
         actor_params, critic_params = list(actor_net.parameters()), list(critic_net.parameters())
     groups = [{"params": actor_params, "lr": cfg.lr}, {"params": critic_params, "lr": cfg.critic_lr}]
-    if cfg.engine == "direct":
+    if fused:
         return torch.optim.Adam(groups, lr=cfg.lr, fused=True)
     # foreach: the same per-element arithmetic as the single-tensor loop (bit-identical, tested), fewer calls
     return torch.optim.Adam(groups, lr=cfg.lr, foreach=True)

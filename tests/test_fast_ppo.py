@@ -168,7 +168,7 @@ def test_hand_written_gradients_are_clipppoloss_autograd_gradients(rollouts, fro
     grads = []
     for engine in ("torchrl", "direct"):
         actor_net, critic_net, actor, critic = _nets(5)
-        optim = U.make_optimizer(actor_net, critic_net, (), replace(cfg, engine=engine))
+        optim = U.make_optimizer(actor_net, critic_net, (), cfg, fused=engine == "direct")
         for p in [*actor_net.parameters(), *critic_net.parameters()]:
             p.grad = torch.full_like(p, 7.0)  # gradients of an earlier stage: zeroed, never left over
         U.make_optimizer(actor_net, critic_net, frozen, cfg, freeze_critic=True, previous=optim)
@@ -205,7 +205,7 @@ def test_direct_update_follows_the_torchrl_update_over_many_steps(rollouts):
     for engine in ("torchrl", "direct"):
         c = replace(cfg, engine=engine)
         actor_net, critic_net, actor, critic = _nets(5)
-        optim = U.make_optimizer(actor_net, critic_net, (), c)
+        optim = U.make_optimizer(actor_net, critic_net, (), c, fused=engine == "direct")
         if engine == "torchrl":
             adv, loss = U.make_loss(actor, critic, c)
             logged = U.ppo_update(data.clone(), adv, loss, optim, c)

@@ -168,7 +168,7 @@ def compare_engines(cfg, seed: int, rounds: int = 3, grad_steps: int = 10) -> di
 
     # the update: both engines' gradient steps on the same batch (the direct one's), the same starting point
     old_optim = U.make_optimizer(an_old, cn_old, (), old_cfg)
-    new_optim = U.make_optimizer(an_new, cn_new, (), cfg)
+    new_optim = U.make_optimizer(an_new, cn_new, (), cfg, fused=True)
     _, loss_module = U.make_loss(actor_old, critic_old, old_cfg)
     flat = _torchrl_batch(new_data, cfg)
     update = F.MCUpdate(an_new, cn_new, new_optim, replace(cfg, epochs=grad_steps))
@@ -294,7 +294,7 @@ def phases(args: argparse.Namespace, batches: int = 4) -> dict:
     actor_net, critic_net, actor, critic = U.make_models(preset.sensor.obs_size, preset.hidden_layers,
                                                          preset.n_actions)
     env = U.ResumableEnv("finalEnv", cfg.num_envs, preset=preset, seed=args.seed, shortest_paths=False)
-    optim = U.make_optimizer(actor_net, critic_net, (), cfg)
+    optim = U.make_optimizer(actor_net, critic_net, (), cfg, fused=direct)
     total = (batches + 1) * cfg.frames_per_batch
     if direct:
         adv, loss_module = None, F.MCUpdate(actor_net, critic_net, optim, cfg)
