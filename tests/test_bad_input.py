@@ -113,6 +113,9 @@ BAD_INPUT = [
      "is not an episode of the evaluation", ["v.gif"]),
     ("evaluate-final-poses-of-nothing", ["evaluate", "--final-poses-for", "{d}/a-folder"], 2, "no episodes.parquet",
      []),
+    # weights
+    ("weights-no-such-network", ["weights", "{d}/nowhere.pt"], 2, "no such file", []),
+    ("weights-bad-preset", ["weights", "{d}/actor.pt", "--preset", "papers"], 2, "unknown preset", []),
     # summarize
     ("summarize-missing-folder", ["summarize", "--results", "{d}/nowhere"], 2, "no such folder", ["nowhere"]),
 ]

@@ -20,6 +20,7 @@ from safenav.errors import InputError
 INPUT_ERRORS = {
     "safenav.room.RoomFileError",
     "safenav.robots.RobotFileError",
+    "safenav.preset.PresetFileError",
     "safenav_recipes.checkpoint.CheckpointError",
     "safenav_recipes.authors.AuthorsNetError",
     "safenav_recipes.curriculum.CurriculumError",
