@@ -103,10 +103,12 @@ def compare_folders(reference: str | Path, candidate: str | Path, tolerance: Tol
 
 def _claim_verdicts(ref: Path, cand: Path) -> dict[str, list[str | None]]:
     """Claim id -> [reference verdict, candidate verdict], for the claims of the reference's claims.json."""
+    from .report.claims import CLAIMS_FILE
+
     found = []
     for folder in (ref, cand):
         try:
-            doc = json.loads((folder / "tables" / "claims.json").read_text())
+            doc = json.loads((folder / "tables" / CLAIMS_FILE).read_text())
             found.append({c["id"]: c.get("verdict") for c in doc["claims"]})
         except (OSError, ValueError, KeyError, TypeError):
             found.append(None)

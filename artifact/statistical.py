@@ -19,8 +19,9 @@ trained runs, C2 and C3 of the authors' released networks where the folder holds
 Every claim passes: REPRODUCED STATISTICALLY; otherwise NOT REPRODUCED, naming the claims that fail.
 A claim whose per-seed values are the same in both folders passes; one that differs but cannot be
 tested fails (one training seed per method: no spread over seeds), except C0 where a run never
-passes 80 %: its verdict alone is compared. The same test is run for every table
-cell (Table 1's gains, Table 2's box and realizable rates, per seed the mean over the verified
+passes 80 %: its verdict alone is compared. The claims are the registered ones (report/claims.py).
+The same test is run for every table cell (Table 1's gains and those of every other registered gain
+table, report/tables.py; Table 2's box and realizable rates, per seed the mean over the verified
 models), reported as standardised differences t = difference / standard error with the worst named;
 cells beyond LEVEL / (number of cells) are named beside the verdict, the claims decide it.
 """
@@ -144,7 +145,10 @@ class StatisticalVerdict:
         out += [f"  {'pass' if c.passed else 'FAIL'}  {c.name}: {c.describe()}" for c in self.claims]
         worst = self.worst_cell()
         beyond = self.cells_beyond
-        out.append(f"  cells: {len(self.cells)} (Table 1 gains, Table 2 rates), {len(beyond)} beyond the seed spread"
+        from .report.tables import gain_metrics
+
+        tables = ", ".join([*(f"{g.label} gains" for g in gain_metrics()), "Table 2 rates"])
+        out.append(f"  cells: {len(self.cells)} ({tables}), {len(beyond)} beyond the seed spread"
                    + (f"; largest |t|: {worst.name}, {worst.describe()}" if worst else ""))
         out += [f"    beyond: {c.name}, {c.describe()}" for c in beyond[:10]]
         return out
@@ -219,19 +223,21 @@ def compare_statistically(reference: Path, candidate: Path, ref_profile: dict[st
 
 
 def _tables_not_from_data(res, role: str) -> list[str]:
-    """Where a folder's Table 1 or Table 2 (CSV) is not what its own evaluation and verification files give."""
+    """Where a folder's gain tables (Table 1, ...) or Table 2 (CSV) are not what its own evaluation and verification
+    files give."""
     import csv
     import dataclasses
     import tempfile
 
-    from .report.tables import table1, table2
+    from .report.tables import gain_metrics, gain_table, table2
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         fresh = dataclasses.replace(res, out=Path(tmp))
-        table1(fresh)
+        for metric in gain_metrics():
+            gain_table(fresh, metric)
         table2(fresh)
-        for name in ("table1_collision_gain.csv", "table2_violation_rate.csv"):
+        for name in [*(f"{g.file}.csv" for g in gain_metrics()), "table2_violation_rate.csv"]:
             want = list(csv.reader((Path(tmp) / "tables" / name).read_text().splitlines()))
             path = res.out / "tables" / name
             have = list(csv.reader(path.read_text().splitlines())) if path.exists() else []
@@ -292,19 +298,22 @@ def _test(name: str, label: str, ref_groups: list[np.ndarray], cand_groups: list
 
 
 def _cells(ref, cand) -> list[Check]:
-    """Table 1's gains and Table 2's rates of the trained runs both folders hold, each tested like a claim."""
+    """The gain tables' gains (Table 1, ...) and Table 2's rates of the trained runs both folders hold, each tested
+    like a claim."""
     from .paper_numbers import method_name
+    from .report.tables import gain_metrics
 
     out = []
     both = [m for m in ref.methods if m in cand.methods]
     rooms = [r for r in ref.rooms if r in cand.rooms]
     if "e2e" in both:
-        for m in [m for m in both if m != "e2e"]:
-            for room in [*rooms, "average"]:
-                groups = [[_collisions(res, x, room, rooms) for x in ("e2e", m)] for res in (ref, cand)]
-                a, b = (float(g[0].mean() - g[1].mean()) for g in groups)
-                out.append(_test(f"Table 1, {method_name(m)}, {room}", "gain over E2E (pp)", *groups, [1.0, -1.0],
-                                 a, b, "seeds"))
+        for metric in gain_metrics():
+            for m in [m for m in both if m != "e2e"]:
+                for room in [*rooms, "average"]:
+                    groups = [[_per_seed(res, metric, x, room, rooms) for x in ("e2e", m)] for res in (ref, cand)]
+                    a, b = (float(g[0].mean() - g[1].mean()) for g in groups)
+                    out.append(_test(f"{metric.label}, {method_name(m)}, {room}", f"gain over E2E ({metric.unit})",
+                                     *groups, [1.0, -1.0], a, b, "seeds"))
     props = [p for p in ref.properties if p in cand.properties]
     for m in both:
         for p in props:
@@ -317,11 +326,12 @@ def _cells(ref, cand) -> list[Check]:
     return out
 
 
-def _collisions(res, method: str, room: str, rooms: list[str]) -> np.ndarray:
-    """Per seed: the collision rate (%) in `room`, or its mean over `rooms` for "average"."""
+def _per_seed(res, metric, method: str, room: str, rooms: list[str]) -> np.ndarray:
+    """Per seed: a gain table's number in its unit (Table 1's: the collision rate, %) in `room`, or its mean over
+    `rooms` for "average"."""
     if room == "average":
-        return 100 * np.mean([res.per_seed("collision_rate", method, r) for r in rooms], axis=0)
-    return 100 * res.per_seed("collision_rate", method, room)
+        return metric.scale * np.mean([res.per_seed(metric.key, method, r) for r in rooms], axis=0)
+    return metric.scale * res.per_seed(metric.key, method, room)
 
 
 def _rates(res, method: str, prop: str, key: str) -> np.ndarray | None:

@@ -2,7 +2,8 @@
 
 Everything is computed from the folders' files (runs/, eval/, verify/, steps/), never
 from wandb. One module per part: data (reading), statistics (intervals), claims
-(verdict rules), tables, figures, markdown (REPORT.md) and summary (SUMMARY.md).
+(one record per claim and its verdict rule), tables (Table 1 and the other gain tables, one
+record each; Table 2), figures, markdown (REPORT.md) and summary (SUMMARY.md).
 """
 
 from .markdown import write_report

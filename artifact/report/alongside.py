@@ -1,10 +1,11 @@
 """Further checkpoints of every run (profile `also_evaluate`), set beside the profile's `eval_model`.
 
 Each run of such a folder is evaluated twice on the same seeded episodes: its eval_model (eval/<run>/)
-and each further checkpoint (eval-<model>/<run>/). The claims that read the evaluations (C2 and C3) are
-measured again with the further checkpoint's numbers, by the same rules and intervals, and the report
-says whether the choice of checkpoint moves a verdict. For "authors-rule" that is the question whether
-the artifact's own checkpoint choice, rather than the network, makes a difference to the paper's claims.
+and each further checkpoint (eval-<model>/<run>/). The claims that read the evaluations (claims.py's
+EVALUATION claims: C2 and C3) are measured again with the further checkpoint's numbers, by the same
+rules and intervals, and the report says whether the choice of checkpoint moves a verdict. For
+"authors-rule" that is the question whether the artifact's own checkpoint choice, rather than the network,
+makes a difference to the paper's claims.
 """
 
 from __future__ import annotations
@@ -18,10 +19,6 @@ import numpy as np
 from ..layout import ResultsDir
 from . import claims as claim_rules
 from .data import FolderResults
-
-EVALUATION_CLAIMS = ("C2", "C3")
-"""The claims measured from the test-room evaluations (C0 and C1 read the training curves, C4 and C5 the
-verified networks)."""
 
 DESCRIPTIONS = {
     "authors-rule": "the network the authors' checkpoint rule saved last: their code saves the network whenever the "
@@ -87,7 +84,9 @@ def compare_checkpoints(res: FolderResults, claims: list[dict[str, Any]]) -> dic
         measured = []
         if not missing:
             other = dataclasses.replace(res, evals=evals, checkpoint=model)
-            samples = {cid: s for cid, s in claim_rules.claim_samples(other).items() if cid in EVALUATION_CLAIMS}
+            # Only the claims read from the test-room evaluations change with the checkpoint evaluated.
+            evaluated = {c.id for c in claim_rules.registered_claims(claim_rules.EVALUATION)}
+            samples = {cid: s for cid, s in claim_rules.claim_samples(other).items() if cid in evaluated}
             for c in claim_rules.measure_claims(other, settle=False, samples=samples):
                 mine = own.get(c["id"])
                 measured.append({**c, "eval_model_verdict": None if mine is None else mine["verdict"],

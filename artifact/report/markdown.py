@@ -16,6 +16,7 @@ from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
 from ..pipeline import cpu_name, same_cpu_type
 from . import claims as claim_rules
 from .alongside import alongside_lines, compare_checkpoints
+from .claims import CLAIMS_FILE
 from .data import FolderResults, load_folder
 from .figures import behaviour_sections, testing_figure, training_figure
 from .lottery import lottery_lines, seed_lottery
@@ -25,17 +26,15 @@ from .tables import (
     NEAR_SDS,
     READING_NAMES,
     READINGS,
+    gain_metrics,
+    gain_table,
     paper_order,
     readings_layouts,
     readings_present,
-    table1,
     table2,
     table2_readings,
 )
 from .weights import weight_readings, weights_lines
-
-CLAIMS_FILE = "claims.json"
-"""tables/claims.json: the claims of one folder, read by the summary across folders."""
 
 
 @dataclass
@@ -44,6 +43,7 @@ class Report:
 
     res: FolderResults
     t1: dict[str, Any]
+    """Each gain table's gains (tables.GainMetric), by its key: Table 1's is "collision_rate"."""
     t2: dict[str, Any]
     claims: list[dict[str, Any]]
     missing: list[dict[str, str]]
@@ -72,7 +72,7 @@ class Report:
 def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     """Write tables/, figures/ and REPORT.md of the results folder `out`; returns what was written."""
     res = load_folder(Path(out), profile)
-    t1 = table1(res)
+    t1 = {metric.key: gain_table(res, metric) for metric in gain_metrics()}
     t2 = table2(res)
     readings = table2_readings(res, t2) if readings_present(res.out, list(res.reference)) else None
     training_figure(res, res.stage_rooms)
@@ -280,8 +280,9 @@ def _claims(r: Report) -> list[str]:
 def _tables(r: Report) -> list[str]:
     profile, out = r.profile, r.out
     inputs = _obs_size(profile)
-    return ["## Table 1: collision-rate gain over E2E (pp)", "",
-            (out / "tables" / "table1_collision_gain.md").read_text(), "",
+    gains = [line for metric in gain_metrics()
+             for line in (f"## {metric.title} ({metric.unit})", "", (out / "tables" / f"{metric.file}.md").read_text(), "")]
+    return [*gains,
             "## Table 2: violation rate (%)", "",
             *_verified_line(profile),
             (out / "tables" / "table2_violation_rate.md").read_text(), "",
@@ -323,7 +324,8 @@ def _variants(r: Report) -> list[str]:
     if not r.variants:
         return []
     lines = ["## Other recipes of ToL", "",
-             "ToL's claim (C2) measured again with each other ToL recipe this folder trains in ToL's place, by the "
+             f"ToL's claim ({', '.join(dict.fromkeys(c['id'] for c in r.variants))}) measured again with each other "
+             "ToL recipe this folder trains in ToL's place, by the "
              "same rule and interval (the recipes' curricula: "
              + "; ".join(f"{method_name(m)}: {_curriculum_text(r, m)}" for m in [c["method"] for c in r.variants])
              + ").", "",

@@ -12,8 +12,14 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from .claims import CLAIMS_FILE, registered_claims
 from .lottery import LOTTERY_FILE
 from .weights import LAYERS, WEIGHTS_FILE
+
+
+def recipes_claim_id() -> str:
+    """The claim measured again for each recipe of ToL (Claim.variant_of, claims.py): C2."""
+    return next(c.id for c in registered_claims() if c.variant_of == "tol")
 
 
 def _recipe_methods(profile: dict[str, Any]) -> list[tuple[str, str]]:
@@ -40,12 +46,12 @@ def recipe_rows(folder: Path, short: str) -> list[dict[str, Any]]:
     tables = folder / "tables"
     try:
         profile = json.loads((folder / "manifest.json").read_text())["profile"]
-        claims = json.loads((tables / "claims.json").read_text())
+        claims = json.loads((tables / CLAIMS_FILE).read_text())
         weights = json.loads((tables / WEIGHTS_FILE).read_text())
     except (OSError, ValueError, KeyError):
         return []
     lottery = json.loads((tables / LOTTERY_FILE).read_text()) if (tables / LOTTERY_FILE).exists() else {}
-    c2 = {"tol": next((c for c in claims["claims"] if c["id"] == "C2"), None)}
+    c2 = {"tol": next((c for c in claims["claims"] if c["id"] == recipes_claim_id()), None)}
     c2 |= {c["method"]: c for c in claims.get("variants", [])}
     rows = []
     for method, curriculum in _recipe_methods(profile):
@@ -71,7 +77,7 @@ def recipes_section(folders: list[tuple[Path, str]], released_c2: dict[str, Any]
     from .markdown import format_ci
 
     header = ["condition", "recipe (curriculum)", *[f"{k} norm" for k in LAYERS], "released ToL within 3 sd",
-              "C2: E2E - ToL (pp)", "pairs reaching the paper's gain"]
+              f"{recipes_claim_id()}: E2E - ToL (pp)", "pairs reaching the paper's gain"]
     body = []
     for r in rows:
         norms = [f"{r['spread'][k]['mean']:.2f} [{r['spread'][k]['min']:.2f}, {r['spread'][k]['max']:.2f}]"
@@ -90,9 +96,9 @@ def recipes_section(folders: list[tuple[Path, str]], released_c2: dict[str, Any]
              "Each ToL recipe trained beside E2E and FT, its hidden layers' weight norms (mean [min, max] over "
              "training seeds, of the network compared with the released ones: the one the authors' checkpoint "
              "rule saved last with their learner, each run's best with this artifact's) set against the released "
-             "ToL's, and what it does to Table 1's effect (C2) and to the seed lottery. The released ToL matches a "
-             "recipe when each of its four norms lies within 3 standard deviations over seeds of the recipe's mean "
-             "(`artifact weights` reads any network the same way; docs/fidelity.md).", "",
+             f"ToL's, and what it does to Table 1's effect ({recipes_claim_id()}) and to the seed lottery. The "
+             "released ToL matches a recipe when each of its four norms lies within 3 standard deviations over "
+             "seeds of the recipe's mean (`artifact weights` reads any network the same way; docs/fidelity.md).", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header), *["| " + " | ".join(b) + " |" for b in body],
              ""]
     return [*lines, _answer(rows), ""]
@@ -105,8 +111,8 @@ def _answer(rows: list[dict[str, Any]]) -> str:
                 "hidden layers.")
     return ("Which training made the released ToL: its weights match " + "; ".join(
         f"`{r['curriculum']}` in {r['condition']}, whose ToL "
-        + (f"collides {r['c2']['effect'].split(' = ')[-1]} less than E2E (C2 {r['c2']['verdict']})" if r["c2"]
-           else "has no C2 measured") for r in matched) + ".")
+        + (f"collides {r['c2']['effect'].split(' = ')[-1]} less than E2E ({r['c2']['id']} {r['c2']['verdict']})"
+           if r["c2"] else f"has no {recipes_claim_id()} measured") for r in matched) + ".")
 
 
 def recipes_answer(folders: list[tuple[Path, str]]) -> str:

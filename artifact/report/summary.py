@@ -25,23 +25,23 @@ from safenav_recipes.atomic import write_text  # noqa: E402
 from safenav_recipes.errors import InputError  # noqa: E402
 
 from ..layout import ResultsDir, run_name  # noqa: E402
-from ..paper_numbers import E2E_STEPS_TO_HIGH_SUCCESS, E2E_TRAINING_SUCCESS, method_name  # noqa: E402
+from ..paper_numbers import method_name  # noqa: E402
 from .alongside import summary_lines as alongside_summary  # noqa: E402
 from .claims import (  # noqa: E402
-    COLLISION_CLAIM,
+    CLAIMS_FILE,
     EQUIVALENCE_MARGIN,
+    EVALUATION,
+    TRAINING,
+    Claim,
+    collision_claims,
     finalise,
-    ft_claim,
-    paper_order_gaps,
-    steps_claim,
-    success_claim,
-    tol_claim,
+    registered_claims,
 )
 from .data import FolderResults, read_eval_summary, read_metrics, read_stage_rooms  # noqa: E402
 from .figures import save_figure  # noqa: E402
 from .lottery import LOTTERY_FILE, reaches  # noqa: E402
-from .markdown import CLAIMS_FILE, format_ci  # noqa: E402
-from .recipes_summary import recipes_answer, recipes_section  # noqa: E402
+from .markdown import format_ci  # noqa: E402
+from .recipes_summary import recipes_answer, recipes_claim_id, recipes_section  # noqa: E402
 from .reference_policies import CLAIMS_FILE as REFERENCE_CLAIMS_FILE  # noqa: E402
 from .statistics import METHOD_SENTENCE  # noqa: E402
 from .summary_crashes import crash_section  # noqa: E402
@@ -70,18 +70,6 @@ class Condition:
     def reference(self) -> bool:
         """The authors' released networks, not trained runs."""
         return self.claims_file == REFERENCE_CLAIMS_FILE
-
-
-CLAIM_TITLES = {
-    "C0": f"E2E needs about {E2E_STEPS_TO_HIGH_SUCCESS / 1e6:.0f}M steps to pass {100 * E2E_TRAINING_SUCCESS:.0f} % "
-          "rolling success",
-    "C1": f"E2E reaches > {100 * E2E_TRAINING_SUCCESS:.0f} % rolling training success in finalEnv",
-    "C2": "ToL collides less than E2E in the unseen rooms (E2E - ToL, pp)",
-    "C3": f"FT is about as safe as E2E in the unseen rooms (E2E - FT within {EQUIVALENCE_MARGIN:.0f} pp)",
-    "C4": "Violation rate ToL < FT < E2E over the paper's input box (pp)",
-    "C5": "Violation rate ToL < FT < E2E over realizable states (pp)",
-}
-"""The paper's claims as the summary's rows."""
 
 
 def _profile(folder: Path) -> dict[str, Any] | None:
@@ -146,38 +134,43 @@ def _not_measured(cond: Condition) -> dict[str, str]:
 def _in_progress(folder: Path) -> dict[str, dict[str, Any]] | None:
     """A folder whose pipeline has not finished: what its finished steps can say, marked as such.
 
-    C0 and C1 from the E2E runs that have finished; C2 and C3 where E2E and ToL (or FT) are evaluated for every
-    seed of the profile. None when the folder holds no pipeline.
+    The claims on the training curves (C0, C1) from the seeds whose runs of the claim's methods have finished;
+    those on the evaluations (C2, C3) where each of the claim's methods is evaluated for every seed of the
+    profile. None when the folder holds no pipeline.
     """
     profile = _profile(folder)
     if profile is None:
         return None
-    seeds = [s for s in profile["train_seeds"] if ResultsDir(folder).run(run_name("e2e", s)).is_done()]
-    if not seeds:
-        return {}
-    runs = [run_name("e2e", s) for s in seeds]
+    layout = ResultsDir(folder)
     stage_rooms = read_stage_rooms(folder, profile)
-    res = FolderResults(out=folder, profile={**profile, "methods": ["e2e"], "train_seeds": seeds},
-                        curves={r: read_metrics(ResultsDir(folder).run(r).metrics) for r in runs}, evals={}, verify={},
-                        records=[], reference={}, stage_rooms=stage_rooms)
+    n = len(profile["train_seeds"])
     found = {}
-    for measure in (steps_claim, success_claim):
-        claim = finalise(measure(res), len(seeds))
-        claim["effect"] += f" (E2E only, {len(seeds)} of {len(profile['train_seeds'])} seeds; the rest in progress)"
-        found[claim["id"]] = claim
+    for claim in registered_claims(TRAINING):
+        seeds = [s for s in profile["train_seeds"]
+                 if all(layout.run(run_name(m, s)).is_done() for m in claim.methods)]
+        if not seeds:
+            continue
+        runs = [run_name(m, s) for m in claim.methods for s in seeds]
+        res = FolderResults(out=folder, profile={**profile, "methods": list(claim.methods), "train_seeds": seeds},
+                            curves={r: read_metrics(layout.run(r).metrics) for r in runs}, evals={}, verify={},
+                            records=[], reference={}, stage_rooms=stage_rooms)
+        row = finalise(claim.measure(res), len(seeds))
+        names = ", ".join(method_name(m) for m in claim.methods)
+        row["effect"] += f" ({names} only, {len(seeds)} of {n} seeds; the rest in progress)"
+        found[claim.id] = row
     evaluated = [m for m in profile["methods"] if all(
         p.exists() for s in profile["train_seeds"]
-        for p in (ResultsDir(folder).eval_summary(run_name(m, s)), ResultsDir(folder).episodes(run_name(m, s))))]
-    if "e2e" in evaluated:
+        for p in (layout.eval_summary(run_name(m, s)), layout.episodes(run_name(m, s))))]
+    ready = [c for c in registered_claims(EVALUATION) if set(c.methods) <= set(evaluated)]
+    if ready:
         res = FolderResults(out=folder, profile={**profile, "methods": evaluated}, curves={},
                             evals={run_name(m, s): read_eval_summary(folder, run_name(m, s))
                                    for m in evaluated for s in profile["train_seeds"]},
                             verify={}, records=[], reference={}, stage_rooms=stage_rooms)
-        for method, measure in (("tol", tol_claim), ("ft", ft_claim)):
-            if method in evaluated:
-                claim = finalise(measure(res), len(profile["train_seeds"]))
-                claim["effect"] += " (evaluated; the other steps in progress)"
-                found[claim["id"]] = claim
+        for claim in ready:
+            row = finalise(claim.measure(res), n)
+            row["effect"] += " (evaluated; the other steps in progress)"
+            found[claim.id] = row
     return found
 
 
@@ -198,7 +191,8 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
     found = {c: _load(c) for c in conds}
     header = ["claim", "the paper", *[c.title for c in conds]]
     rows = []
-    for cid, title in CLAIM_TITLES.items():
+    for claim in registered_claims():
+        cid = claim.id
         cells = []
         for c in conds:
             claims = found[c]
@@ -210,7 +204,7 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
             else:
                 x = claims[cid]
                 cells.append(f"{x['effect']} {format_ci(x['ci95'])} **{x['verdict']}**")
-        rows.append([f"{cid}: {title}", _paper_value(cid, found), *cells])
+        rows.append([f"{cid}: {claim.summary_title}", _paper_value(claim, found), *cells])
     lines = ["# The fidelity study: each claim in each condition", "",
              "Generated by `artifact summarize` from the results folders' tables/claims.json. Each cell: this "
              "condition's effect, its 95 % interval and its verdict (*confirmed*: the interval excludes zero in "
@@ -230,7 +224,7 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
              "(hollow: a value without an interval).", "",
              *_lottery_section(root, conds),
              *recipes_section([(c.folder, c.short) for c in conds if c.finished and not c.reference],
-                              _reference_claims(conds).get("C2")),
+                              _reference_claims(conds).get(recipes_claim_id())),
              *alongside_summary([(c.short, json.loads((c.folder / "tables" / c.claims_file).read_text()))
                                  for c in conds if c.finished and not c.reference]),
              *crash_section(root, list(dict.fromkeys(c.folder for c in conds)))]
@@ -278,28 +272,24 @@ def readme_block(readme: Path) -> list[str] | None:
     return text[start + len(README_START):end].strip("\n").split("\n")
 
 
-def _paper_value(cid: str, found: dict[Condition, dict | None]) -> str:
+def _paper_value(claim: Claim, found: dict[Condition, dict | None]) -> str:
     """The paper's number for a claim, as the conditions' claims state it."""
     for claims in found.values():
-        if claims and cid in claims:
-            text = claims[cid]["paper"]
-            return "not measured" if cid == "C5" else text.split(" (")[0]
+        if claims and claim.id in claims:
+            return claims[claim.id]["paper"].split(" (")[0] if claim.in_paper else "not measured"
     return "-"
 
 
-READS = {"C0": "the paper's learning curve (C0: E2E needs about 6M steps to pass 80 %)",
-         "C2": "Table 1's effect (C2: ToL collides less than E2E in the unseen rooms)"}
-"""The two claims that say whether a condition reproduces the paper at all: its learning speed and its result."""
-
-
 def reproduces(conds: list[Condition], found: dict[Condition, dict | None]) -> list[str]:
-    """Lines saying, for the learning curve and for Table 1's effect, which conditions reproduce it.
+    """Lines saying, for each claim with words for what it reproduces (Claim.reproduces: the learning curve,
+    Table 1's effect), which conditions reproduce it.
 
     A condition reproduces a claim when its verdict is confirmed; the others are listed by verdict, with
     their effect, so a reader sees at once where the paper holds and what is still open.
     """
     lines = ["## Which conditions reproduce the paper", ""]
-    for cid, what in READS.items():
+    # The claims that say whether a condition reproduces the paper at all (its learning speed and its result).
+    for cid, what in ((c.id, c.reproduces) for c in registered_claims() if c.reproduces):
         by_verdict: dict[str, list[str]] = {"confirmed": [], "refuted": [], "inconclusive": [], "pending": []}
         for c in conds:
             claims = found[c]
@@ -358,7 +348,7 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
     ref = _reference_claims(conds)
     methods = _lottery_methods(lots)
     targets = {m: next(doc["methods"][m]["target"] for _, doc in lots if m in doc["methods"]) for m in methods}
-    claim_of = COLLISION_CLAIM
+    claim_of = collision_claims()
     lines = ["## The seed lottery: how likely one network per method shows the paper's effect", "",
              "The paper compares one trained network per method. Every (method seed i, E2E seed j) pair of "
              "evaluated networks is one such draw: its collision-rate gap in the unseen rooms over the same seeded "
@@ -442,7 +432,7 @@ def _lottery_figure(root: Path, conds: list[Condition]) -> None:
         return
     ref = _reference_claims(conds)
     methods = _lottery_methods(lots)
-    claim_of = COLLISION_CLAIM
+    claim_of = collision_claims()
     fig, axes = plt.subplots(1, len(methods), figsize=(5.6 * len(methods), 1.0 * len(lots) + 2.4), sharey=True,
                              squeeze=False)
     n_pairs = [max(len(x["pairs"]) for x in doc["methods"].values()) for _, doc in lots]
@@ -495,20 +485,23 @@ def _lottery_figure(root: Path, conds: list[Condition]) -> None:
 
 
 def _figure(root: Path, conds: list[Condition], found: dict[Condition, dict | None]) -> None:
-    """One panel per numeric claim: each condition's effect with its interval, the paper's value dashed."""
-    gaps = paper_order_gaps()
+    """One panel per part of each claim with panels (Claim.panels): each condition's effect with its interval, the
+    paper's value dashed."""
+    def paper_value(claim: Claim, part: int | None) -> float | None:
+        # The paper's value as the conditions' claims recorded it (Table 1's depends on their unseen rooms),
+        # else the claim's own.
+        recorded = next((c[claim.id]["paper_effect"] for c in found.values() if c and claim.id in c
+                         and c[claim.id].get("paper_effect") is not None), None)
+        value = recorded if recorded is not None else claim.paper([])
+        return value if part is None or value is None else value[part]
 
-    def paper_effect(cid: str) -> float | None:
-        return next((c[cid].get("paper_effect") for c in found.values() if c and cid in c
-                     and c[cid].get("paper_effect") is not None), None)
-
-    panels = [("C0", "E2E steps to 80 % (M)", E2E_STEPS_TO_HIGH_SUCCESS / 1e6, None),
-              ("C2", "E2E - ToL collisions (pp)", paper_effect("C2"), None),
-              ("C3", "E2E - FT collisions (pp)", paper_effect("C3"), None),
-              ("C4", "FT - ToL violations (pp)", gaps[0], 0),
-              ("C4", "E2E - FT violations (pp)", gaps[1], 1)]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.5 * len(conds) + 1.6), sharey=True)
-    for ax, (cid, label, paper, part) in zip(axes, panels, strict=True):
+    panels = [(claim, label, None if len(claim.panels) == 1 else part)
+              for claim in registered_claims() for part, label in enumerate(claim.panels)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 0.5 * len(conds) + 1.6), sharey=True,
+                             squeeze=False)
+    axes = axes[0]
+    for ax, (spec, label, part) in zip(axes, panels, strict=True):
+        cid, paper = spec.id, paper_value(spec, part)
         for y, c in enumerate(conds):
             claim = (found[c] or {}).get(cid)
             if claim is None:
@@ -523,7 +516,7 @@ def _figure(root: Path, conds: list[Condition], found: dict[Condition, dict | No
             ax.errorbar([value], [y], xerr=[[value - ci[0]], [ci[1] - value]], fmt="o", color="k", capsize=3)
         if paper is not None:
             ax.axvline(paper, color="#d62728", ls="--", lw=1, label="the paper")
-        if cid in ("C2", "C3", "C4"):
+        if spec.difference:
             ax.axvline(0, color="0.6", lw=0.6)
         ax.set_xlabel(label, fontsize=8)
         ax.set_yticks(range(len(conds)), [c.short.strip("`") for c in conds], fontsize=8)

@@ -1,9 +1,20 @@
-"""Tables 1 and 2 of the paper, recomputed, written as CSV, Markdown and LaTeX (booktabs)."""
+"""Tables 1 and 2 of the paper, recomputed, written as CSV, Markdown and LaTeX (booktabs).
+
+Table 1 is one entry of a registry of gain tables: a `GainMetric` names the per-room number of the
+evaluation summaries (Table 1's: the collision rate), its table's file, its words and unit, and the
+paper's values where the paper has them. Each registered metric gets its table, written like Table 1
+(per method and room, E2E's value minus the method's, the authors' networks as rows of their own),
+its section of REPORT.md and its cells in `artifact compare`. A new one is one more
+`register_gain(GainMetric(...))` (here, or in a module imported before the report is written);
+`drop_gain(key)` takes it out again (docs/extending.md, "A Table 1 metric").
+"""
 
 from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,19 +26,84 @@ from ..layout import ResultsDir
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name, paper_table1, paper_table2
 from .data import FolderResults
 
+UNIT_WORDS = {"pp": "percentage points (pp)"}
+"""A unit as a caption spells it out (one not listed is shown as it is)."""
 
-def table1_caption(res: FolderResults) -> str:
+
+@dataclass(frozen=True)
+class GainMetric:
+    """One gain-over-E2E table: per method and test room, E2E's value of an evaluation number minus the method's."""
+
+    key: str
+    """The per-room number of the evaluation summaries it is the gain of (eval/<run>/summary.json's rows:
+    "collision_rate", "timeout_rate", ...)."""
+    file: str
+    """Its table's file name, without suffix: tables/<file>.csv, .md and .tex."""
+    label: str
+    """How REPORT.md, its caption and `artifact compare` name it ("Table 1")."""
+    quantity: str
+    """The number in words ("collision rate": "E2E's collision rate minus the method's")."""
+    fewer: str
+    """What a positive gain means ("fewer collisions")."""
+    unit: str = "pp"
+    """The gain's unit (UNIT_WORDS spells it out)."""
+    scale: float = 100.0
+    """From the summaries' number to the unit (a rate in [0, 1] to percentage points: 100)."""
+    paper: Callable[[str, str], float | None] | None = None
+    """The paper's gain of a method in a room ("average": its total average; None where it has none); None: the
+    paper has no such table, and no brackets are shown."""
+    claims_read: bool = False
+    """The claims read this number (in the unseen rooms only, which the caption says)."""
+
+    @property
+    def title(self) -> str:
+        """"Table 1: collision-rate gain over E2E": REPORT.md's heading and the caption's start."""
+        return f"{self.label}: {self.quantity.replace(' ', '-')} gain over E2E"
+
+
+_GAINS: dict[str, GainMetric] = {}
+
+
+def register_gain(metric: GainMetric) -> GainMetric:
+    """Add a gain table after those registered before it; a key or file registered already is an error."""
+    if metric.key in _GAINS or metric.file in {g.file for g in _GAINS.values()}:
+        raise ValueError(f"a gain table of {metric.key} or in {metric.file} is registered already")
+    _GAINS[metric.key] = metric
+    return metric
+
+
+def drop_gain(key: str) -> None:
+    """Take a registered gain table out again (a test's own, once the test is done)."""
+    del _GAINS[key]
+
+
+def gain_metrics() -> tuple[GainMetric, ...]:
+    """Every gain table, in the order of registration (Table 1 first)."""
+    return tuple(_GAINS.values())
+
+
+COLLISION_GAIN = register_gain(GainMetric("collision_rate", "table1_collision_gain", "Table 1", "collision rate",
+                                          "fewer collisions", paper=paper_table1, claims_read=True))
+"""The paper's Table 1: the collision-rate gain over E2E."""
+
+
+def gain_caption(res: FolderResults, metric: GainMetric) -> str:
+    """The caption of `metric`'s table: what a gain is, over which seeds and rooms (Table 1's as the paper's)."""
     n = len(res.profile["train_seeds"])
     seeds = f"averaged over the {n} training seeds" if n > 1 else "for the one training seed of each method"
     seen = [r for r in res.rooms if r not in res.unseen]
-    methods = [m for m in [*res.methods, *res.reference] if m != "e2e"]
-    dash = any(paper_table1(m, r) is None for m in methods for r in [*res.rooms, "average"])
-    return ("Table 1: collision-rate gain over E2E in percentage points (pp): E2E's collision rate minus the "
-            f"method's, {seeds}; positive = fewer collisions than E2E. The paper's value in brackets"
-            + (" (\"-\": the paper has none)" if dash else "")
-            + f". \"Tot avg gain\" averages all {len(res.rooms)} rooms"
-            + (f", {', '.join(seen)} included," if seen else "")
-            + f" as the paper's table does; the claims use the {len(res.unseen)} unseen rooms only.")
+    unit = UNIT_WORDS.get(metric.unit, metric.unit)
+    text = (f"{metric.title} in {unit}: E2E's {metric.quantity} minus the method's, {seeds}; positive = "
+            f"{metric.fewer} than E2E.")
+    # "Tot avg gain" averages every room, the seen ones too, as the paper's Table 1 does.
+    also = f", {', '.join(seen)} included" if seen else ""
+    if metric.paper is not None:
+        methods = [m for m in [*res.methods, *res.reference] if m != "e2e"]
+        dash = any(metric.paper(m, r) is None for m in methods for r in [*res.rooms, "average"])
+        text += (" The paper's value in brackets" + (" (\"-\": the paper has none)" if dash else "") + ".")
+        also += ("," if seen else "") + " as the paper's table does"
+    text += f" \"Tot avg gain\" averages all {len(res.rooms)} rooms{also}"
+    return text + (f"; the claims use the {len(res.unseen)} unseen rooms only." if metric.claims_read else ".")
 
 
 TABLE2_CAPTION = ("Table 2: violation rate (%), mean ± standard deviation over the best models x training seeds "
@@ -62,18 +138,21 @@ def paper_order(methods: list[str]) -> list[str]:
     return [m for m in TABLE2 if m in methods] + [m for m in methods if m not in TABLE2]
 
 
-def table1(res: FolderResults) -> dict[str, dict[str, float]]:
-    """Gain in pp per method (not E2E) and room, plus "average" over all rooms; writes the table."""
+def gain_table(res: FolderResults, metric: GainMetric) -> dict[str, dict[str, float]]:
+    """`metric`'s gain (its unit) per method (not E2E) and room, plus "average" over all rooms; writes the table."""
     gains: dict[str, dict[str, float]] = {}
     rows = []
+    key, scale = metric.key, metric.scale
+
+    def cell(value: float, m: str, room: str) -> str:
+        return f"{value:.1f}" if metric.paper is None else f"{value:.1f} ({_paper(metric.paper(m, room))})"
 
     def row(label: str, m: str, g: dict[str, float]) -> list[str]:
-        return ([label] + [f"{g[r]:.1f} ({_paper(paper_table1(m, r))})" for r in res.rooms]
-                + [f"{g['average']:.1f} ({_paper(paper_table1(m, 'average'))})"])
+        return [label] + [cell(g[r], m, r) for r in res.rooms] + [cell(g["average"], m, "average")]
 
     for m in [m for m in res.methods if m != "e2e"]:
-        g = {r: float(100 * (res.per_seed("collision_rate", "e2e", r).mean()
-                            - res.per_seed("collision_rate", m, r).mean())) for r in res.rooms}
+        g = {r: float(scale * (res.per_seed(key, "e2e", r).mean() - res.per_seed(key, m, r).mean()))
+             for r in res.rooms}
         g["average"] = float(np.mean([g[r] for r in res.rooms]))
         gains[m] = g
         rows.append(row(method_name(m), m, g))
@@ -81,14 +160,18 @@ def table1(res: FolderResults) -> dict[str, dict[str, float]]:
     # The authors' released networks, one each, in the folder's order of methods.
     order = list(dict.fromkeys([*(m for m in res.methods if m in ref), *ref]))
     for m in [m for m in order if m != "e2e" and "e2e" in ref]:
-        g = {r: 100 * (ref["e2e"]["evals"][r]["collision_rate"] - ref[m]["evals"][r]["collision_rate"])
-             for r in res.rooms}
+        g = {r: scale * (ref["e2e"]["evals"][r][key] - ref[m]["evals"][r][key]) for r in res.rooms}
         g["average"] = float(np.mean([g[r] for r in res.rooms]))
         gains[f"authors-{m}"] = g
         rows.append(row(f"{method_name(m)}, the authors' network", m, g))
-    write_table(res.out / "tables", "table1_collision_gain", ["Method", *res.rooms, "Tot avg gain"], rows,
-                table1_caption(res))
+    write_table(res.out / "tables", metric.file, ["Method", *res.rooms, "Tot avg gain"], rows,
+                gain_caption(res, metric))
     return gains
+
+
+def table1(res: FolderResults) -> dict[str, dict[str, float]]:
+    """The paper's Table 1 (collision-rate gain in pp per method and room, plus "average"); writes the table."""
+    return gain_table(res, COLLISION_GAIN)
 
 
 def _realizable_cell(rows: list[dict[str, Any]]) -> dict[str, float | None]:
