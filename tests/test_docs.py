@@ -36,7 +36,7 @@ def test_the_readme_links_every_doc():
 def test_the_results_block_is_what_summarize_writes_from_the_committed_results():
     block = readme_block(ROOT / "README.md")
     assert block is not None and block == glance(ROOT / "results"), (
-        "README's Results block differs from the committed results: run `artifact summarize`")
+        "README's Results block differs from the committed results: run `artifact summarize --readme README.md`")
 
 
 def test_summarize_rewrites_only_the_block(tmp_path):

@@ -6,9 +6,8 @@ its report), and the authors' released networks where a folder holds them
 every folder under --results made at the paper's budgets (a pipeline check such as `quick` is
 left out), by name. A folder whose pipeline has not finished shows what its finished steps can
 say. Writes SUMMARY.md, summary.png/.pdf (the claims) and seed_lottery.png/.pdf (every pair of
-networks of a method and E2E) into --results, and rewrites the Results block of README.md (here, or
---readme FILE) with the findings at a glance, where the file holds that block. `artifact reproduce-all`
-runs this at its end (SUMMARY.md only).
+networks of a method and E2E) into --results; with --readme FILE, also the Results block of that
+README (the findings at a glance). `artifact reproduce-all` runs this at its end (SUMMARY.md only).
 """
 
 from __future__ import annotations
@@ -27,9 +26,9 @@ def add_parser(sub, name: str) -> None:
                         "paper's budgets)")
     p.add_argument("--results", default="results", help="where SUMMARY.md goes, and where folders are found "
                                                         "by default (default: results)")
-    p.add_argument("--readme", default="README.md", metavar="FILE",
-                   help="the README whose Results block is rewritten, where it has one (default: README.md); "
-                        "--readme '' leaves every README alone")
+    p.add_argument("--readme", metavar="FILE",
+                   help="also rewrite the Results block of this README (the repository's: --readme README.md) with "
+                        "the findings at a glance")
     p.set_defaults(func=run)
 
 
@@ -46,7 +45,12 @@ def run(args: argparse.Namespace) -> int:
             raise BadInput(f"{f}: not a results folder of artifact reproduce-all (no manifest.json)")
     found = write_summary(root, folders)
     print(f"{root / 'SUMMARY.md'}: {len(found)} condition(s) with results")
-    readme = Path(args.readme) if args.readme else None
-    if readme is not None and readme.is_file() and write_readme_block(readme, glance(root, folders)):
+    if args.readme:
+        readme = Path(args.readme)
+        if not readme.is_file():
+            raise BadInput(f"--readme {readme}: no such file")
+        if not write_readme_block(readme, glance(root, folders)):
+            raise BadInput(f"--readme {readme}: it holds no Results block (the two markers of "
+                           "safenav_artifact.report.summary.README_START and README_END)")
         print(f"{readme}: Results block rewritten")
     return 0
