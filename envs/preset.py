@@ -363,7 +363,7 @@ def load_preset(preset: str | Path) -> Preset:
 
 PRESETS: dict[str, Preset] = {name: load_preset(name) for name in preset_names()}
 """The shipped presets by name."""
-PAPER, RELEASED = PRESETS["paper"], PRESETS["released"]
+PAPER, PAPER_NORMALISED, RELEASED = PRESETS["paper"], PRESETS["paper-normalised"], PRESETS["released"]
 
 
 def get_preset(name: str, robot: str | Path | RobotSpec | None = None) -> Preset:
