@@ -40,7 +40,7 @@ def test_each_run_gets_one_more_evaluation_step_per_checkpoint(tmp_path):
     profile = load_profile(_profile(tmp_path, 'base = "authors"\ntrain_seeds = [0, 1]\nalso_evaluate = ["authors-rule"]\n'))
     steps = {s.id: s for s in build_steps(profile)}
     extra = sorted(k for k in steps if k.startswith("evaluate-authors-rule/"))
-    assert extra == [f"evaluate-authors-rule/{m}-s{s}" for m in ("e2e", "ft", "tol") for s in (0, 1)]
+    assert extra == sorted(f"evaluate-authors-rule/{m}-s{s}" for m in profile.methods for s in (0, 1))
     step, main_eval = steps["evaluate-authors-rule/tol-s1"], steps["evaluate/tol-s1"]
     assert step.deps == ("train/tol-s1",) and step.config["model"] == "authors-rule"
     assert {k: v for k, v in step.config.items() if k != "model"} == {

@@ -300,8 +300,9 @@ def test_async_vector_env_runs_pickled_copies():
 
 def test_the_docstring_has_gymnasiums_sections():
     doc = SafeNavEnv.__doc__
-    sections = ["Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End",
-                "Arguments", "Version History"]
+    # Gymnasium's sections, and the per-step cost of safe RL beside the rewards.
+    sections = ["Description", "Action Space", "Observation Space", "Rewards", "Cost", "Starting State",
+                "Episode End", "Arguments", "Version History"]
     found = re.findall(r"^ *## (.+)$", doc, re.M)
     assert found == sections
     assert "{" not in doc.replace('{"spawn"', ""), "an unfilled placeholder"

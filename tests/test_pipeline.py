@@ -185,7 +185,8 @@ def test_the_authors_profile_trains_with_their_learner_and_curriculum(tmp_path):
     from safenav_artifact.steps import build_steps, train_step
 
     train = {s.id: s.config for s in build_steps(AUTHORS) if s.id.startswith("train/")}
-    assert sorted(train) == sorted(f"train/{m}-s{s}" for m in ("e2e", "tol", "ft") for s in AUTHORS.train_seeds)
+    assert sorted(train) == sorted(f"train/{m}-s{s}" for m in AUTHORS.methods for s in AUTHORS.train_seeds)
+    assert {"e2e", "tol", "ft"} <= set(AUTHORS.methods)
     assert all(c["learner"] == "authors" and c["preset"] == "released" for c in train.values())
     assert train["train/tol-s0"]["curriculum"] == "tol-authors" and "curriculum" not in train["train/e2e-s0"]
     # A short run of the same step: the authors' settings reach the run's config.

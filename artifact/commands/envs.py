@@ -14,7 +14,9 @@ def add_parser(sub, name: str) -> None:
     esub = p.add_subparsers(dest="envs_command", metavar="ACTION", required=True)
 
     q = esub.add_parser("list", help="print the Gymnasium ids of the rooms")
-    q.add_argument("--json", action="store_true", help="print JSON")
+    q.add_argument("--preset", default="paper",
+                   help="the preset whose ids are listed, or 'all' (default: paper; each preset has its own ids)")
+    q.add_argument("--json", action="store_true", help="print JSON: id -> room")
     q.set_defaults(func=_list)
 
     q = esub.add_parser("check", help="run gymnasium's check_env and torchrl's check_env_specs on every room")
@@ -39,11 +41,16 @@ def add_parser(sub, name: str) -> None:
 
 def _list(args: argparse.Namespace) -> int:
     import safenav
+    from safenav.preset import PRESETS
 
+    if args.preset != "all" and args.preset not in PRESETS:
+        raise BadInput(f"--preset {args.preset!r}: not a shipped preset; known: {sorted(PRESETS)} or 'all'")
+    ids = {gid: room for gid, room in safenav.GYM_IDS.items()
+           if args.preset == "all" or safenav.PRESET_OF[gid] == args.preset}
     if args.json:
-        print(json.dumps(safenav.GYM_IDS))
+        print(json.dumps(ids))
     else:
-        for gid, room in safenav.GYM_IDS.items():
+        for gid, room in ids.items():
             print(f"{gid:<36} {room:<10} {safenav.PRESET_OF[gid]}")
     return 0
 

@@ -406,9 +406,10 @@ def _lottery_section(root: Path, conds: list[Condition]) -> list[str]:
 
 
 def _lottery_methods(lots: list[tuple[Condition, dict[str, Any]]]) -> list[str]:
-    """Every paper method with pairs in some condition, in order of first appearance (a condition's other ToL
-    recipes are in "Which training made the released ToL")."""
-    return list(dict.fromkeys(m for _, doc in lots for m in doc.get("order", doc["methods"]) if m in ("tol", "ft")))
+    """Every method with pairs in some condition, in order of first appearance, but a condition's variants of a
+    paper method (its other ToL recipes: they are in "Which training made the released ToL")."""
+    variants = {m for c, _ in lots for m, _paper in (_profile(c.folder) or {}).get("variants", ())}
+    return list(dict.fromkeys(m for _, doc in lots for m in doc.get("order", doc["methods"]) if m not in variants))
 
 
 def _share(share: float | None, n: int) -> str:
