@@ -17,6 +17,7 @@ import numpy as np
 
 from .lidar import HIT_NONE, HIT_WALL, BeamDirections, LidarCaster, physx_scan
 from .preset import Preset
+from .reward import step_reward
 from .robots import RobotSpec
 from .room import RoomSpec
 from .scene import RoomScene
@@ -37,6 +38,9 @@ class StepResult:
     reward: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
+    cost: np.ndarray
+    """float32: 1 where the robot touched anything during the step (a wall, a box, or a sphere, also where
+    spheres end nothing), else 0: the per-step cost of safe RL."""
 
 
 class NavWorld:
@@ -85,6 +89,7 @@ class NavWorld:
         self.goal_distance = np.zeros(n)
         self.outcome = np.zeros(n, np.int8)
         self.needs_reset = np.ones(n, bool)
+        self.cost = np.zeros(n, np.float32)  # the last step's cost (StepResult.cost); 0 after a reset
         self.parked = np.zeros(n, bool)  # slots left out of stepping until their next reset (see park)
         self.obs = np.zeros((n, sensor.obs_size), np.float32)  # the latest observation of every slot
         # The joint velocity targets PhysX holds (float32, as it stores them), so that a step sets only
@@ -96,12 +101,7 @@ class NavWorld:
         self._set_index = np.zeros(3 * n, np.int64)
         self._set_value = np.zeros(3 * n, np.float32)
         self._all_slots = np.arange(n)
-        r = preset.reward
-        # The reward's constants as `_settle` takes them; the metre's divisor 1 leaves the change of
-        # distance exactly as it is.
-        self._reward_terms = (float(r.progress_scale),
-                              1.0 if r.progress_unit == "metre" else float(sensor.goal_distance_scale),
-                              float(r.reach), float(r.crash), int(preset.max_steps))
+        self._max_steps = int(preset.max_steps)
 
     def _make_scene(self, rooms: list[RoomSpec], timestep: float, beam_range: float) -> RoomScene:
         """The SAPIEN scene of the world's slots (a study of other physics builds its own here)."""
@@ -129,10 +129,16 @@ class NavWorld:
             self.path_length[k] = 0.0
             self.outcome[k] = OUTCOME_NONE
             self.needs_reset[k] = False
+            self.cost[k] = 0.0
             self.parked[k] = False
             if self._paths is not None:
                 self.shortest_path[k] = self._paths[self.rooms[k].name].length(qpos[:2], spawn.goal)
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
+
+    def end_episodes(self, slots: np.ndarray) -> None:
+        """End the running episodes of `slots` where something outside the world ends them (a vector env's
+        step limit): they need a reset before they step again, and can be parked."""
+        self.needs_reset[np.asarray(slots, np.int64)] = True
 
     def park(self, slots: np.ndarray) -> None:
         """Stop the robots of `slots` (whose episodes have ended) and leave them out of stepping and
@@ -234,19 +240,22 @@ class NavWorld:
         step_length = np.hypot(*(self.pose[:, :2] - old_xy).T)
 
         collision = np.zeros(self.n, bool)
+        contact = np.zeros(self.n, bool)
         for k, sphere in self.scene.contacts():
+            contact[k] = True
             if not sphere or self.preset.spheres_end_episode:
                 collision[k] = True
+        self.cost = (contact & ~self.parked).astype(np.float32)
 
         old_distance = self.goal_distance
         self.goal_distance = np.hypot(*(self.goal - self.pose[:, :2]).T)
-        reward = np.empty(self.n, np.float32)
         terminated, truncated = np.empty(self.n, bool), np.empty(self.n, bool)
         _settle(self.pose, self.goal, self._goal_half, np.cos(self.pose[:, 2]), np.sin(self.pose[:, 2]),
-                self._half_length, self._half_width, collision, self.parked, step_length, old_distance,
-                self.goal_distance, *self._reward_terms, self.steps, self.path_length, self.outcome,
-                self.needs_reset, reward, terminated, truncated)
-        return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated)
+                self._half_length, self._half_width, collision, self.parked, step_length, self._max_steps,
+                self.steps, self.path_length, self.outcome, self.needs_reset, terminated, truncated)
+        reward = step_reward(self.preset, self.outcome == OUTCOME_SUCCESS, self.outcome == OUTCOME_COLLISION,
+                             old_distance, self.goal_distance)
+        return StepResult(self.observe(live_slots).copy(), reward, terminated, truncated, self.cost.copy())
 
     # -- sensing --------------------------------------------------------------
 
@@ -356,13 +365,13 @@ def _plan_drives(actions, twist, cos_yaw, sin_yaw, parked, needs_reset, drive, d
 
 @numba.njit(cache=True)
 def _settle(pose, goal, goal_half, cos_yaw, sin_yaw, half_length, half_width, collision, parked, step_length,
-            old_distance, distance, progress_scale, progress_unit, reach, crash, max_steps,
-            steps, path_length, outcome, needs_reset, reward, terminated, truncated):  # pragma: no cover (compiled)
-    """A step's bookkeeping after PhysX, slot by slot: goal contact, outcome, reward (into the last
-    nine arrays, the first four of them updated in place).
+            max_steps, steps, path_length, outcome, needs_reset, terminated, truncated):  # pragma: no cover
+    """A step's bookkeeping after PhysX, slot by slot: goal contact and outcome (steps, path_length,
+    outcome and needs_reset updated in place; terminated and truncated written). The reward is
+    `safenav.reward.step_reward`'s, from the outcome.
 
     Plain IEEE arithmetic in the order numpy would do it (no fast-math, so no fused or reordered
-    operations); the transcendental functions (cos, sin, hypot) are numpy's, passed in.
+    operations); the transcendental functions (cos, sin) are numpy's, passed in.
     """
     for k in range(pose.shape[0]):
         alive = not parked[k]
@@ -380,12 +389,6 @@ def _settle(pose, goal, goal_half, cos_yaw, sin_yaw, half_length, half_width, co
                      or abs(dx * cs + dy * sn) > half_length + gx * c + gy * s
                      or abs(-dx * sn + dy * cs) > half_width + gx * s + gy * c)
         success = not separated and not hit and alive
-        if success:
-            reward[k] = reach
-        elif hit:
-            reward[k] = crash
-        else:  # the change of distance, unclipped (the build's reward does not clip it either)
-            reward[k] = progress_scale * ((old_distance[k] - distance[k]) / progress_unit)
         terminated[k] = success or hit
         truncated[k] = not terminated[k] and steps[k] >= max_steps and alive
         outcome[k] = OUTCOME_SUCCESS if success else OUTCOME_COLLISION if hit else \

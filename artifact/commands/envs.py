@@ -14,7 +14,9 @@ def add_parser(sub, name: str) -> None:
     esub = p.add_subparsers(dest="envs_command", metavar="ACTION", required=True)
 
     q = esub.add_parser("list", help="print the Gymnasium ids of the rooms")
-    q.add_argument("--json", action="store_true", help="print JSON")
+    q.add_argument("--preset", default="paper",
+                   help="the preset whose ids are listed, or 'all' (default: paper; each preset has its own ids)")
+    q.add_argument("--json", action="store_true", help="print JSON: id -> room")
     q.set_defaults(func=_list)
 
     q = esub.add_parser("check", help="run gymnasium's check_env and torchrl's check_env_specs on every room")
@@ -39,12 +41,17 @@ def add_parser(sub, name: str) -> None:
 
 def _list(args: argparse.Namespace) -> int:
     import safenav
+    from safenav.preset import PRESETS
 
+    if args.preset != "all" and args.preset not in PRESETS:
+        raise BadInput(f"--preset {args.preset!r}: not a shipped preset; known: {sorted(PRESETS)} or 'all'")
+    ids = {gid: room for gid, room in safenav.GYM_IDS.items()
+           if args.preset == "all" or safenav.PRESET_OF[gid] == args.preset}
     if args.json:
-        print(json.dumps(safenav.GYM_IDS))
+        print(json.dumps(ids))
     else:
-        for gid, room in safenav.GYM_IDS.items():
-            print(f"{gid:<26} {room}")
+        for gid, room in ids.items():
+            print(f"{gid:<36} {room:<10} {safenav.PRESET_OF[gid]}")
     return 0
 
 
@@ -57,10 +64,15 @@ def _check(args: argparse.Namespace) -> int:
     from safenav.torchrl_env import SafeNavBatchEnv
 
     results = {}
+    from safenav.preset import get_preset
+
+    get_preset(args.preset)  # an unknown preset: exit 2, naming the known ones
     for gid, room in safenav.GYM_IDS.items():
+        if safenav.PRESET_OF[gid] != args.preset:
+            continue
         errors = []
         try:
-            check_env(gym.make(gid, preset=args.preset).unwrapped, skip_render_check=True)
+            check_env(gym.make(gid).unwrapped, skip_render_check=True)
         except Exception as e:  # report every failing room, not only the first
             errors.append(f"gymnasium: {type(e).__name__}: {e}")
         try:
@@ -69,7 +81,7 @@ def _check(args: argparse.Namespace) -> int:
             errors.append(f"torchrl: {type(e).__name__}: {e}")
         results[gid] = errors
         if not args.json:
-            print(f"{gid:<26} {'ok' if not errors else 'FAILED: ' + '; '.join(errors)}", flush=True)
+            print(f"{gid:<36} {'ok' if not errors else 'FAILED: ' + '; '.join(errors)}", flush=True)
     if args.json:
         print(json.dumps({k: {"ok": not v, "errors": v} for k, v in results.items()}))
     return 0 if all(not v for v in results.values()) else 1

@@ -12,10 +12,11 @@ import numpy as np
 
 from safenav_recipes.atomic import write_json, write_text
 
+from ..numerics import cpu_name, same_cpu_type
 from ..paper_numbers import TABLE2, TABLE2_NETWORKS, method_name
-from ..pipeline import cpu_name, same_cpu_type
 from . import claims as claim_rules
 from .alongside import alongside_lines, compare_checkpoints
+from .claims import CLAIMS_FILE
 from .data import FolderResults, load_folder
 from .figures import behaviour_sections, testing_figure, training_figure
 from .lottery import lottery_lines, seed_lottery
@@ -25,17 +26,15 @@ from .tables import (
     NEAR_SDS,
     READING_NAMES,
     READINGS,
+    gain_metrics,
+    gain_table,
     paper_order,
     readings_layouts,
     readings_present,
-    table1,
     table2,
     table2_readings,
 )
 from .weights import weight_readings, weights_lines
-
-CLAIMS_FILE = "claims.json"
-"""tables/claims.json: the claims of one folder, read by the summary across folders."""
 
 
 @dataclass
@@ -44,6 +43,7 @@ class Report:
 
     res: FolderResults
     t1: dict[str, Any]
+    """Each gain table's gains (tables.GainMetric), by its key: Table 1's is "collision_rate"."""
     t2: dict[str, Any]
     claims: list[dict[str, Any]]
     missing: list[dict[str, str]]
@@ -72,7 +72,7 @@ class Report:
 def write_report(out: Path, profile: dict[str, Any]) -> dict[str, Any]:
     """Write tables/, figures/ and REPORT.md of the results folder `out`; returns what was written."""
     res = load_folder(Path(out), profile)
-    t1 = table1(res)
+    t1 = {metric.key: gain_table(res, metric) for metric in gain_metrics()}
     t2 = table2(res)
     readings = table2_readings(res, t2) if readings_present(res.out, list(res.reference)) else None
     training_figure(res, res.stage_rooms)
@@ -138,7 +138,11 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
     means = {m: t2[m]["mean"]["mean"] for m in res.methods}
     inputs = get_preset(res.profile.get("preset", "paper")).sensor.obs_size
     paper = [v[0] for m in TABLE2 for p, v in TABLE2[m].items() if p != "mean"]
-    out.append("The estimated violation rates over the paper's input box ("
+    paper_props = len([p for p in next(iter(TABLE2.values())) if p != "mean"])
+    if n_props != paper_props:
+        out.append(f"Table 2's Mean rows average this study's {n_props} properties; the paper's means are over its "
+                   f"{paper_props}, so the two Mean columns are not the same average.")
+    out.append(f"The estimated violation rates over the paper's input box (mean over the {n_props} properties: "
                + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in means.items())
                + f") are measured over {inputs} independent uniform inputs, so most sampled scans are ones no room "
                f"can produce; the paper reports {min(paper):.1f}-{max(paper):.1f} %. The order of the means is "
@@ -157,8 +161,10 @@ def _observations(res: FolderResults, t2: dict) -> list[str]:
                       if holds else f", so {named} does not hold there."))
         cert = {m: t2[m]["mean"]["certified"] for m in res.methods}
         if all(v is not None for v in cert.values()):
-            out.append("Certified at eps = 0.01 (no perturbation of the inputs up to 15 cm of range makes a "
-                       "forbidden action win): " + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in cert.items())
+            # The ranges are divided by the robot's own lidar range, so eps is a distance of that robot's.
+            cm = 100 * 0.01 * res.robot.lidar_range
+            out.append(f"Certified at eps = 0.01 (no perturbation of the inputs up to {cm:.0f} cm of range, 0.01 of "
+                       f"{res.robot.name}'s {res.robot.lidar_range:g} m lidar, makes a forbidden action win): " + ", ".join(f"{method_name(m)} {v:.1f} %" for m, v in cert.items())
                        + " of the realizable states.")
     else:
         out.append("These verification files hold no realizable-state rates (they were made before those were "
@@ -178,7 +184,7 @@ def _header(r: Report) -> list[str]:
         f"{METHOD_SENTENCE} {_seeds(len(profile['train_seeds']))} per method ({_names(r.res.methods)}). Differences of rates are in percentage points (pp).", "",
     ]
     if profile.get("preset", "paper") != "paper":
-        lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (README, "
+        lines += [f"**World**: the runs were trained and tested with the `{profile['preset']}` preset (docs/environments.md, "
                   "Presets; docs/fidelity.md).", ""]
     lines += [_made_on(r.res.records), ""]
     shared = sorted({(x["config"]["method"], x["config"]["prefix"]["run"].rsplit("-s", 1)[0],
@@ -226,9 +232,9 @@ def _made_on(records: list[dict[str, Any]]) -> str:
                       f"({n} step{'s' if n != 1 else ''})" for cpu, pin, n in groups)
     if len(groups) == 1 and groups[0][0] and groups[0][1]:
         return (f"**Made on**: {parts}. A rerun on the same CPU design under the same pin gives the same bits; "
-                "elsewhere `artifact compare` gives a statistical verdict (README, Numerics).")
+                "elsewhere `artifact compare` gives a statistical verdict (docs/reproducing.md, Numerics).")
     return (f"**Made on**: {parts}. Not every step is known to come from one CPU design under one numerics "
-            "pin, so a rerun can reproduce it only statistically (`artifact compare`; README, Numerics).")
+            "pin, so a rerun can reproduce it only statistically (`artifact compare`; docs/reproducing.md, Numerics).")
 
 
 def _claims(r: Report) -> list[str]:
@@ -274,8 +280,9 @@ def _claims(r: Report) -> list[str]:
 def _tables(r: Report) -> list[str]:
     profile, out = r.profile, r.out
     inputs = _obs_size(profile)
-    return ["## Table 1: collision-rate gain over E2E (pp)", "",
-            (out / "tables" / "table1_collision_gain.md").read_text(), "",
+    gains = [line for metric in gain_metrics()
+             for line in (f"## {metric.title} ({metric.unit})", "", (out / "tables" / f"{metric.file}.md").read_text(), "")]
+    return [*gains,
             "## Table 2: violation rate (%)", "",
             *_verified_line(profile),
             (out / "tables" / "table2_violation_rate.md").read_text(), "",
@@ -317,7 +324,8 @@ def _variants(r: Report) -> list[str]:
     if not r.variants:
         return []
     lines = ["## Other recipes of ToL", "",
-             "ToL's claim (C2) measured again with each other ToL recipe this folder trains in ToL's place, by the "
+             f"ToL's claim ({', '.join(dict.fromkeys(c['id'] for c in r.variants))}) measured again with each other "
+             "ToL recipe this folder trains in ToL's place, by the "
              "same rule and interval (the recipes' curricula: "
              + "; ".join(f"{method_name(m)}: {_curriculum_text(r, m)}" for m in [c["method"] for c in r.variants])
              + ").", "",
