@@ -217,7 +217,9 @@ def write_summary(root: Path, folders: list[Path] | None = None) -> dict[str, An
              *["| " + " | ".join(r) + " |" for r in rows], "",
              "Conditions: " + "; ".join(f"*{c.title}*: {_where(c.folder, root)}"
                                         + (f" ({c.description})" if c.description else "") for c in conds) + ".", "",
-             *reproduces(conds, found), "",
+             *reproduces(conds, found),
+             *[f"- {a}" for a in [recipes_answer([(c.folder, c.short) for c in conds if c.finished and not c.reference])] if a],
+             "",
              *_settle_lines(conds, found),
              "![summary](summary.png)", "",
              "Each claim's effect with its 95 % interval, one row per condition; the paper's value dashed "
