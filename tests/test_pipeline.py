@@ -166,7 +166,7 @@ def test_the_report_of_the_committed_quick_results_is_reproducible(tmp_path):
 
     committed = Path(__file__).resolve().parents[1] / "results" / "quick"
     out = tmp_path / "quick"
-    shutil.copytree(committed, out, ignore=shutil.ignore_patterns("wandb", "*.pt"))
+    shutil.copytree(committed, out, ignore=shutil.ignore_patterns("wandb"))  # the weight readings read the .pt files
     files = {}
     for _ in range(2):
         write_report(out, QUICK.as_dict())
