@@ -148,7 +148,8 @@ def test_on_another_cpu_type_matching_tables_reproduce_and_a_changed_table_does_
     r = _artifact("compare", ref, cand)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()
-    assert lines[-1].startswith("verdict: REPRODUCED IN ITS TABLES: all 9 table files match the reference")
+    tables = sum(f.suffix in (".csv", ".md", ".tex") for f in (quick_copy / "tables").iterdir())
+    assert lines[-1].startswith(f"verdict: REPRODUCED IN ITS TABLES: all {tables} table files match the reference")
     assert "claims: 6 of 6 verdicts as in the reference" in lines[-1] and "eval/e2e-s0/episodes.parquet" in lines[-1]
     assert lines[-2] == ("machines: the reference was made on CPU B (avx512f avx2 fma), no numerics pin, the "
                          "candidate on CPU A (avx2 fma), no numerics pin; weights and episodes are bit-identical only "

@@ -106,12 +106,16 @@ def test_a_list_of_methods_shares_prefixes_for_those_only(tmp_path):
     from safenav_artifact.profiles import RELEASED, ProfileError, load_profile
     from safenav_artifact.steps import build_steps
 
-    steps = {s.id: s for s in build_steps(RELEASED)}
+    study = tmp_path / "recipes.toml"  # the released world with two more ToL recipes, which alone share prefixes
+    study.write_text('base = "released"\nmethods = ["e2e", "tol", "ft", "tol-authors", "tol-layer0"]\n'
+                     'shared_prefixes = ["tol-authors", "tol-layer0"]\n')
+    steps = {s.id: s for s in build_steps(load_profile(study))}
+    assert not RELEASED.shared_prefixes
     assert "prefix" not in steps["train/ft-s0"].config and "prefix" not in steps["train/tol-s0"].config
     assert steps["train/tol-authors-s3"].config["prefix"] == {"run": "ft-s3", "stages": 2}
     assert steps["train/tol-layer0-s3"].config["prefix"] == {"run": "tol-s3", "stages": 2}
     path = tmp_path / "bad.toml"
-    path.write_text('base = "released"\nshared_prefixes = ["tol-authors", "e3e"]\n')
+    path.write_text(f'base = "{study}"\nshared_prefixes = ["tol-authors", "e3e"]\n')
     with pytest.raises(ProfileError, match=r"bad.toml: field 'shared_prefixes': 'e3e' is not one of the methods"):
         load_profile(path)
 
