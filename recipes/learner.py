@@ -128,6 +128,31 @@ class Learner(Protocol):
         ...
 
 
+class CheckpointedLearner:
+    """What the shipped learners share: a stage env (`env`), one Adam (`optim`), the stage's batches still to
+    collect (`batches_left`) and a checkpoint's torch RNG state, put back when collection starts; saved and
+    restored alike (the keys `Learner.state` names)."""
+
+    env: Any
+    optim: Any
+    batches_left: int
+    _torch_rng: Any = None
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """The checkpoint's optimizer state, and its episodes and torch RNG where it holds them."""
+        if "episodes" in state:
+            self.env.restore_on_next_reset(state["episodes"])  # the collector's first reset keeps them
+        self.optim.load_state_dict(state["optimizer"])
+        self._torch_rng = state.get("torch_rng")
+
+    def state(self) -> dict[str, Any]:
+        """Adam's state, torch's RNG and the running episodes (see `Learner.state`)."""
+        import torch  # here, not at the top: this module imports no torch (see above)
+
+        return {"optimizer": self.optim.state_dict(), "torch_rng": torch.get_rng_state(),
+                "episodes": self.env.episode_state(with_actions=self.batches_left > 0)}
+
+
 def learner_class(engine: str) -> type[Learner]:
     """The learner registered under `engine` in `ENGINES`, its module imported."""
     if engine not in ENGINES:

@@ -10,13 +10,13 @@ See `learner.Learner` for the protocol.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from .fast_ppo import DirectCollector, FastPolicy, MCUpdate, Rollout, direct_update
-from .learner import Batch
+from .learner import Batch, CheckpointedLearner
 from .utils_ppo import ResumableEnv, make_optimizer
 
 if TYPE_CHECKING:
@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from .train_config import TrainConfig
 
 
-class DirectPPO:
+class DirectPPO(CheckpointedLearner):
     """The authors' PPO on one stage without TorchRL's per-call machinery (a `learner.Learner`)."""
 
     def __init__(self, cfg: TrainConfig, plan: StagePlan, actor_net: nn.Sequential, critic_net: nn.Sequential,
@@ -39,13 +39,6 @@ class DirectPPO:
         self.batches_left = plan.frames // cfg.frames_per_batch
         self._batches: Iterator[Rollout] | None = None
         self._torch_rng: torch.Tensor | None = None  # a checkpoint's, put back when collection starts
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        """The checkpoint's optimizer state, and its episodes and torch RNG where it holds them."""
-        if "episodes" in state:
-            self.env.restore_on_next_reset(state["episodes"])  # the collector's first reset keeps them
-        self.optim.load_state_dict(state["optimizer"])
-        self._torch_rng = state.get("torch_rng")
 
     def collect(self) -> Batch:
         """The next batch, [N rooms, T steps] (the first call starts the collection)."""
@@ -69,11 +62,6 @@ class DirectPPO:
     def update(self, batch: Batch) -> dict[str, float]:
         """Normalised Monte-Carlo returns, then `cfg.epochs` full-batch gradient steps; the logged means."""
         return direct_update(batch.data, self.mc_update, self.optim, self.cfg)
-
-    def state(self) -> dict[str, Any]:
-        """Adam's state, torch's RNG and the running episodes (see `learner.Learner.state`)."""
-        return {"optimizer": self.optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                "episodes": self.env.episode_state(with_actions=self.batches_left > 0)}
 
     def close(self) -> None:
         """Nothing to release: the env goes with its stage."""

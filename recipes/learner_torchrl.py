@@ -9,14 +9,14 @@ Monte-Carlo returns and full-batch steps. See `learner.Learner` for the protocol
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.collectors import Collector
 
-from .learner import Batch
+from .learner import Batch, CheckpointedLearner
 from .utils_ppo import (
     ResumableEnv,
     collection_policy,
@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from .train_config import TrainConfig
 
 
-class TorchRLPPO:
+class TorchRLPPO(CheckpointedLearner):
     """PPO on one stage with TorchRL's collector and loss (a `learner.Learner`)."""
 
     def __init__(self, cfg: TrainConfig, plan: StagePlan, actor_net: nn.Sequential, critic_net: nn.Sequential,
@@ -48,13 +48,6 @@ class TorchRLPPO:
         self.collector: Collector | None = None
         self._batches: Iterator[TensorDictBase] | None = None
         self._torch_rng: torch.Tensor | None = None  # a checkpoint's, put back when collection starts
-
-    def load_state(self, state: dict[str, Any]) -> None:
-        """The checkpoint's optimizer state, and its episodes and torch RNG where it holds them."""
-        if "episodes" in state:
-            self.env.restore_on_next_reset(state["episodes"])  # the collector's first reset keeps them
-        self.optim.load_state_dict(state["optimizer"])
-        self._torch_rng = state.get("torch_rng")
 
     def collect(self) -> Batch:
         """The next batch, [N rooms, T steps] (the first call starts the collection)."""
@@ -81,11 +74,6 @@ class TorchRLPPO:
     def update(self, batch: Batch) -> dict[str, float]:
         """`cfg.epochs` passes of PPO over the batch; the logged means."""
         return ppo_update(batch.data, self.adv, self.loss, self.optim, self.cfg)
-
-    def state(self) -> dict[str, Any]:
-        """Adam's state, torch's RNG and the running episodes (see `learner.Learner.state`)."""
-        return {"optimizer": self.optim.state_dict(), "torch_rng": torch.get_rng_state(),
-                "episodes": self.env.episode_state(with_actions=self.batches_left > 0)}
 
     def close(self) -> None:
         """Shut the collector down (the env stays with the learner until the stage is dropped)."""
